@@ -1,0 +1,1 @@
+"""Checkpoint to ONNX export (needs the ``export`` extra: torch, onnx)."""

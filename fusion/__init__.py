@@ -1,0 +1,1 @@
+"""Torch-free depth-map aggregation, filtering and point-cloud fusion."""

@@ -1,0 +1,101 @@
+"""Cost-volume construction: how N views become one [B,C,D,H,W] volume.
+
+* :class:`VarianceAggregation` - MVSNet: variance of all N feature volumes.
+* :class:`GatedAggregation` - PVA-MVSNet: per-source difference volumes
+  ``s_i`` reweighted by ``(1 + w_i)`` and averaged over the N-1 sources, with
+  ``w_i`` from one of the gates below.
+
+Gates (input ``s_i`` [B,C,D,H,W], output ``w_i`` broadcastable to it):
+
+* :class:`ReleasedVoxelGate` - the public code's ``volumegatelight``:
+  two 1x1x1 convs with BatchNorm (or GroupNorm) and ReLU, no sigmoid.
+* :class:`VoxelGate` - the paper's voxel-wise VA-Net: 1x1x1 convs with
+  GroupNorm + ReLU, sigmoid output [B,1,D,H,W].
+* :class:`PixelGate` - the paper's pixel-wise PA-Net: the volume is max-pooled
+  over depth, two 2D convs with GroupNorm + ReLU, sigmoid output [B,1,1,H,W].
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+import torch.nn as nn
+
+from .layers import ExportableGroupNorm, groups_for
+
+Warp = Callable[[int], torch.Tensor]
+
+
+def _gate_stage(cin: int, norm: str) -> nn.Sequential:
+    layer = nn.BatchNorm3d(1) if norm == "bn" else ExportableGroupNorm(1, 1)
+    return nn.Sequential(nn.Conv3d(cin, 1, 1, bias=True), layer, nn.ReLU(inplace=True))
+
+
+class ReleasedVoxelGate(nn.Sequential):
+    def __init__(self, channels: int = 32, norm: str = "bn"):
+        super().__init__(_gate_stage(channels, norm), _gate_stage(1, norm))
+
+
+class VoxelGate(nn.Module):
+    def __init__(self, channels: int = 32, hidden: int = 8):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv3d(channels, hidden, 1, bias=False),
+            ExportableGroupNorm(groups_for(hidden), hidden),
+            nn.ReLU(inplace=True),
+            nn.Conv3d(hidden, 1, 1, bias=True),
+        )
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.net(s))
+
+
+class PixelGate(nn.Module):
+    def __init__(self, channels: int = 32, hidden: int = 16):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(channels, hidden, 3, padding=1, bias=False),
+            ExportableGroupNorm(groups_for(hidden), hidden),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(hidden, 1, 3, padding=1, bias=True),
+        )
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        pooled = s.amax(dim=2)  # [B,C,H,W]: the strongest evidence along the ray
+        return torch.sigmoid(self.net(pooled)).unsqueeze(2)
+
+
+class GatedAggregation(nn.Module):
+    """``sum_i (1 + w_i) * s_i / (N-1)``, one source at a time so that at most
+    one warped volume is alive besides the running sum."""
+
+    def __init__(self, gate: nn.Module, squared: bool = True):
+        super().__init__()
+        self.volumegate = gate
+        self.squared = squared
+
+    def forward(self, ref: torch.Tensor, num_src: int, warp: Warp) -> torch.Tensor:
+        ref_volume = ref.unsqueeze(2)
+        total = None
+        for i in range(num_src):
+            s = warp(i) - ref_volume
+            if self.squared:
+                s = s * s
+            term = (self.volumegate(s) + 1) * s
+            total = term if total is None else total + term
+        return total / num_src
+
+
+class VarianceAggregation(nn.Module):
+    """MVSNet's variance over the reference and all sources."""
+
+    def forward(self, ref: torch.Tensor, num_src: int, warp: Warp) -> torch.Tensor:
+        ref_volume = ref.unsqueeze(2)
+        vsum = ref_volume
+        vsq = ref_volume * ref_volume
+        for i in range(num_src):
+            v = warp(i)
+            vsum = vsum + v
+            vsq = vsq + v * v
+        n = num_src + 1
+        return vsq / n - (vsum / n) ** 2

@@ -1,0 +1,64 @@
+"""3D U-Nets that turn an aggregated cost volume [B,32,D,H,W] into logits [B,D,H,W]."""
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+from .layers import ConvBnReLU3D, ConvGnReLU3D, deconv3d
+
+
+class RegNetUS0GN(nn.Module):
+    """PVA-MVSNet's regulariser: GroupNorm 3D U-Net in which conv0 and conv1
+    both read the input volume, and a bias-free 1x1x1 probability conv."""
+
+    def __init__(self, in_channels: int = 32):
+        super().__init__()
+        self.conv0 = ConvGnReLU3D(in_channels, 8)
+        self.conv1 = ConvGnReLU3D(in_channels, 16, stride=2)
+        self.conv2 = ConvGnReLU3D(16, 16)
+        self.conv3 = ConvGnReLU3D(16, 32, stride=2)
+        self.conv4 = ConvGnReLU3D(32, 32)
+        self.conv5 = ConvGnReLU3D(32, 64, stride=2)
+        self.conv6 = ConvGnReLU3D(64, 64)
+        self.conv7 = deconv3d(64, 32, "gn")
+        self.conv9 = deconv3d(32, 16, "gn")
+        self.conv11 = deconv3d(16, 8, "gn")
+        self.prob = nn.Conv3d(8, 1, 1, bias=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        conv0 = self.conv0(x)
+        conv1 = self.conv1(x)
+        conv3 = self.conv3(conv1)
+        conv5 = self.conv5(conv3)
+        y = self.conv7(self.conv6(conv5)) + self.conv4(conv3)
+        y = self.conv9(y) + self.conv2(conv1)
+        y = self.conv11(y) + conv0
+        return self.prob(y).squeeze(1)
+
+
+class CostRegNet(nn.Module):
+    """MVSNet's BatchNorm 3D U-Net with a 3x3x3 probability conv."""
+
+    def __init__(self, in_channels: int = 32):
+        super().__init__()
+        self.conv0 = ConvBnReLU3D(in_channels, 8)
+        self.conv1 = ConvBnReLU3D(8, 16, stride=2)
+        self.conv2 = ConvBnReLU3D(16, 16)
+        self.conv3 = ConvBnReLU3D(16, 32, stride=2)
+        self.conv4 = ConvBnReLU3D(32, 32)
+        self.conv5 = ConvBnReLU3D(32, 64, stride=2)
+        self.conv6 = ConvBnReLU3D(64, 64)
+        self.conv7 = deconv3d(64, 32, "bn")
+        self.conv9 = deconv3d(32, 16, "bn")
+        self.conv11 = deconv3d(16, 8, "bn")
+        self.prob = nn.Conv3d(8, 1, 3, stride=1, padding=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        conv0 = self.conv0(x)
+        conv2 = self.conv2(self.conv1(conv0))
+        conv4 = self.conv4(self.conv3(conv2))
+        y = self.conv6(self.conv5(conv4))
+        y = conv4 + self.conv7(y)
+        y = conv2 + self.conv9(y)
+        y = conv0 + self.conv11(y)
+        return self.prob(y).squeeze(1)

@@ -1,0 +1,1 @@
+"""Torch-free inference: scenes in, ONNX Runtime, depth and confidence maps out."""
