@@ -48,8 +48,12 @@ def warp_features(
     z = proj[:, 2:3]
     # The reference nudges exact zeros to avoid a division by zero.
     z = torch.where(z == 0, z + 1e-4, z)
-    gx = proj[:, 0] / z[:, 0] / ((w - 1) / 2) - 1
-    gy = proj[:, 1] / z[:, 0] / ((h - 1) / 2) - 1
+    # (W-1)/2 taken from the coordinate tensors rather than Python ints, so
+    # that an ONNX export keeps H and W dynamic; the value is exact in float32.
+    half_w = x[-1] / 2
+    half_h = y[-1] / 2
+    gx = proj[:, 0] / z[:, 0] / half_w - 1
+    gy = proj[:, 1] / z[:, 0] / half_h - 1
     grid = torch.stack((gx, gy), dim=3).view(b, d * h, w, 2)
     warped = F.grid_sample(src_fea, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
     return warped.view(b, c, d, h, w)

@@ -1,0 +1,81 @@
+"""``pva-export CKPT [-o OUT.onnx] [--views N] [--depths D[,D1,...]]``."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from pvamvs.runtime.cli_support import add_debug_flag, run_cli
+from pvamvs.runtime.errors import InputError
+
+# The released evaluation setting: N=5 views, D=192 planes at each of 3 levels.
+DEFAULT_VIEWS = 5
+DEFAULT_DEPTHS = (192, 192, 192)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pva-export", description="Export a (PVA-)MVSNet checkpoint to one verified ONNX file.")
+    p.add_argument("checkpoint", help="PVA-MVSNet, MVSNet_pytorch or pvamvsnet checkpoint (.ckpt/.pth)")
+    p.add_argument("-o", "--output", help="output .onnx (default: the checkpoint's name with .onnx)")
+    p.add_argument("--views", type=int, help=f"N, views per reference including it (default: the checkpoint's, else {DEFAULT_VIEWS})")
+    p.add_argument("--depths", help="D per pyramid level, level 0 first, e.g. 192 or 192,96,48 (default: the checkpoint's, else 192,192,192)")
+    p.add_argument("--arch", choices=["vamvsnet", "vamvsnet-pixel", "vamvsnet-voxel", "mvsnet"], help="override the architecture detected from the keys")
+    p.add_argument("--cost-sign", type=int, choices=[-1, 1], help="override the softmax sign (MVSNet_pytorch +1, PVA-MVSNet -1)")
+    p.add_argument("--depth-sampling", choices=["linear", "inverse"], help="default hypothesis sampling recorded for the runtime")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    add_debug_flag(p)
+    return p
+
+
+def parse_depths(text: str) -> tuple[int, ...]:
+    try:
+        depths = tuple(int(t) for t in text.split(","))
+    except ValueError:
+        raise InputError(None, f"--depths takes comma-separated integers, got {text!r}") from None
+    bad = [d for d in depths if d <= 0 or d % 8]
+    if bad:
+        raise InputError(None, f"--depths values must be positive multiples of 8, got {bad[0]}")
+    return depths
+
+
+def run(args: argparse.Namespace) -> int:
+    from pvamvs.export.onnx_export import export_onnx, sha256_of
+    from pvamvs.models.checkpoint import load_checkpoint
+
+    out = args.output or os.path.splitext(args.checkpoint)[0] + ".onnx"
+    if os.path.exists(out) and not args.overwrite:
+        raise InputError(out, "output exists; pass --overwrite to replace it")
+    out_dir = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(out_dir) or not os.access(out_dir, os.W_OK):
+        raise InputError(out_dir, "output folder does not exist or is not writable")
+    overrides = {"depth_sampling": args.depth_sampling} if args.depth_sampling else {}
+    t0 = time.perf_counter()
+    net, config, ckpt = load_checkpoint(args.checkpoint, arch=args.arch, cost_sign=args.cost_sign, **overrides)
+    recorded = isinstance(ckpt.get("config"), dict)
+    views = args.views or (config.views if recorded else DEFAULT_VIEWS)
+    depths = parse_depths(args.depths) if args.depths else (config.depths if recorded else DEFAULT_DEPTHS)
+    if views < 2:
+        raise InputError(None, f"--views must be at least 2, got {views}")
+    print(f"pva-export: {args.checkpoint}: arch {config.arch}, cost sign {config.cost_sign:+d}, N={views}, D={','.join(map(str, depths))}", file=sys.stderr)
+    try:
+        info, checks = export_onnx(net, out, views, depths, source_sha256=sha256_of(args.checkpoint))
+    except RuntimeError as e:
+        raise InputError(args.checkpoint, f"export failed verification: {e}") from None
+    for c in checks:
+        print(
+            f"pva-export: verified against torch at {c.width}x{c.height}, D={c.depth}: depth median rel "
+            f"{c.depth_median_rel:.1e}, max rel {c.depth_max_rel:.1e}, confidence>0.5 agreement {c.confidence_mask_agreement:.4f}",
+            file=sys.stderr,
+        )
+    size_mb = os.path.getsize(out) / 2**20
+    print(f"pva-export: wrote {out} ({size_mb:.1f} MiB) in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+def main(argv=None) -> int:
+    return run_cli("pva-export", build_parser(), run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

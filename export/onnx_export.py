@@ -1,0 +1,184 @@
+"""Export a :class:`DepthNet` to one self-describing ONNX file and verify it.
+
+N is fixed; D is fixed when every pyramid level uses the same count, else a
+named dimension the runtime checks against ``pva.depths``; B, H, W are dynamic.
+Standard opset-17 ops only (GridSample needs >= 16), weights inside the file.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import onnx
+import torch
+
+from pvamvs.models.network import DepthNet
+from pvamvs.runtime.atomic import atomic_path
+from pvamvs.runtime.model_io import FORMAT_VERSION, INPUTS, OUTPUTS, SIZE_MULTIPLE, ModelInfo
+
+OPSET = 17
+
+
+class _Graph(torch.nn.Module):
+    """The exported signature: tensors in, (depth, confidence) out."""
+
+    def __init__(self, net: DepthNet):
+        super().__init__()
+        self.net = net
+
+    def forward(self, images, src_rot, src_trans, depth_values):
+        out = self.net(images, src_rot, src_trans, depth_values)
+        return out["depth"], out["confidence"]
+
+
+def sha256_of(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def example_inputs(views: int, depth: int, height: int, width: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """A random but geometrically valid input: sources on a small arc around the
+    reference, hypotheses spanning the scene in front of it."""
+    if height % SIZE_MULTIPLE or width % SIZE_MULTIPLE:
+        raise ValueError(f"H and W must be multiples of {SIZE_MULTIPLE}, got {height}x{width}")
+    rng = np.random.default_rng(seed)
+    images = rng.random((1, views, 3, height, width), dtype=np.float32)
+    f = 0.8 * width / 4
+    K = np.array([[f, 0, width / 8], [0, f, height / 8], [0, 0, 1]])
+    rots, trans = [], []
+    for i in range(1, views):
+        a = np.deg2rad(4.0 * i) * (-1) ** i
+        R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+        t = np.array([-0.1 * np.sin(a) * 5, 0.01 * i, 0.0])
+        P_ref = np.eye(4)
+        P_ref[:3, :3] = K
+        P_src = np.eye(4)
+        P_src[:3, :4] = K @ np.hstack([R, t[:, None]])
+        rel = P_src @ np.linalg.inv(P_ref)
+        rots.append(rel[:3, :3])
+        trans.append(rel[:3, 3])
+    depth_values = np.linspace(2.0, 4.0, depth, dtype=np.float32)[None]
+    return {
+        "images": images,
+        "src_rot": np.asarray(rots, dtype=np.float32)[None],
+        "src_trans": np.asarray(trans, dtype=np.float32)[None],
+        "depth_values": depth_values,
+    }
+
+
+@dataclass
+class Verification:
+    height: int
+    width: int
+    depth: int
+    depth_median_rel: float
+    depth_max_rel: float
+    confidence_mask_agreement: float
+
+    def ok(self, median_tol: float = 1e-5, max_tol: float = 1e-3, agree_tol: float = 0.999) -> bool:
+        return (
+            self.depth_median_rel <= median_tol
+            and self.depth_max_rel <= max_tol
+            and self.confidence_mask_agreement >= agree_tol
+        )
+
+
+def compare_outputs(torch_out, ort_out, height, width, depth) -> Verification:
+    d_t, c_t = (np.asarray(a, dtype=np.float64) for a in torch_out)
+    d_o, c_o = (np.asarray(a, dtype=np.float64) for a in ort_out)
+    rel = np.abs(d_o - d_t) / np.maximum(np.abs(d_t), 1e-12)
+    agree = float(np.mean((c_o > 0.5) == (c_t > 0.5)))
+    return Verification(height, width, depth, float(np.median(rel)), float(rel.max()), agree)
+
+
+def verify_against_torch(net: DepthNet, onnx_bytes: bytes, views: int, depth: int, height: int, width: int) -> Verification:
+    import onnxruntime as ort
+
+    feeds = example_inputs(views, depth, height, width, seed=1)
+    sess = ort.InferenceSession(onnx_bytes, providers=["CPUExecutionProvider"])
+    ort_out = sess.run(list(OUTPUTS), feeds)
+    with torch.no_grad():
+        out = net(*(torch.from_numpy(feeds[k]) for k in INPUTS))
+    return compare_outputs((out["depth"].numpy(), out["confidence"].numpy()), ort_out, height, width, depth)
+
+
+def export_onnx(
+    net: DepthNet,
+    out_path: str | os.PathLike,
+    views: int,
+    depths: tuple[int, ...],
+    source_sha256: str = "",
+    verify_size: tuple[int, int] = (96, 128),
+) -> tuple[ModelInfo, list[Verification]]:
+    """Trace, annotate, check, verify against torch on every distinct D, write atomically.
+
+    Raises RuntimeError when onnxruntime and torch disagree beyond tolerance.
+    """
+    if views < 2:
+        raise ValueError(f"views must be >= 2, got {views}")
+    for d in depths:
+        if d <= 0 or d % 8:
+            raise ValueError(f"depth plane counts must be positive multiples of 8, got {d}")
+    net = net.eval()
+    cfg = net.config
+    info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, FORMAT_VERSION, source_sha256)
+
+    trace_h, trace_w = 128, 160
+    feeds = example_inputs(views, depths[0], trace_h, trace_w)
+    dynamic = {
+        "images": {0: "B", 3: "H", 4: "W"},
+        "src_rot": {0: "B"},
+        "src_trans": {0: "B"},
+        "depth_values": {0: "B"},
+        "depth": {0: "B", 1: "H/4", 2: "W/4"},
+        "confidence": {0: "B", 1: "H/4", 2: "W/4"},
+    }
+    if len(set(depths)) > 1:
+        dynamic["depth_values"][1] = "D"
+    buf = io.BytesIO()
+    # The wrapper must be in eval mode too: the exporter restores the
+    # wrapper's mode afterwards, recursively, which would put BatchNorm
+    # layers of ``net`` back into training mode.
+    graph = _Graph(net).eval()
+    with torch.no_grad():
+        torch.onnx.export(
+            graph,
+            tuple(torch.from_numpy(feeds[k]) for k in INPUTS),
+            buf,
+            input_names=list(INPUTS),
+            output_names=list(OUTPUTS),
+            dynamic_axes=dynamic,
+            opset_version=OPSET,
+            dynamo=False,
+            do_constant_folding=True,
+        )
+    model = onnx.load_from_string(buf.getvalue())
+    model.doc_string = (
+        f"pvamvsnet {cfg.arch}: N={views} views, D={','.join(map(str, depths))} per level; "
+        "inputs images/src_rot/src_trans/depth_values, outputs depth/confidence (see README)"
+    )
+    for key, value in info.to_metadata().items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.checker.check_model(model, full_check=True)
+    data = model.SerializeToString()
+
+    checks = [verify_against_torch(net, data, views, d, *verify_size) for d in sorted(set(depths))]
+    bad = [c for c in checks if not c.ok()]
+    if bad:
+        c = bad[0]
+        raise RuntimeError(
+            f"onnxruntime disagrees with torch at {c.height}x{c.width}, D={c.depth}: depth median rel "
+            f"{c.depth_median_rel:.2e}, max rel {c.depth_max_rel:.2e}, confidence mask agreement "
+            f"{c.confidence_mask_agreement:.4f}"
+        )
+    with atomic_path(out_path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
+    return info, checks

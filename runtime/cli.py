@@ -1,0 +1,80 @@
+"""``pva-infer --onnx MODEL.onnx SCENE [-o OUT]``: depth maps (and a fused cloud) for a scene."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from .cli_support import add_debug_flag, run_cli
+from .errors import InputError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pva-infer", description="Depth and confidence maps for every view of a calibrated scene (no PyTorch).")
+    p.add_argument("scene", help="scene folder (MVSNet layout: images/, cams/, pair.txt)")
+    p.add_argument("--onnx", required=True, help="model exported by pva-export")
+    p.add_argument("-o", "--output", help="output folder (default: ./<scene name>-pva)")
+    p.add_argument("--levels", type=int, default=1, help="pyramid levels, downsampling 2 (default 1)")
+    p.add_argument("--depth-sampling", choices=["linear", "inverse"], help="hypothesis sampling (default: the model's)")
+    p.add_argument("--interval-scale", type=float, default=1.0, help="MVSNet interval scale: interval = file interval * S")
+    p.add_argument("--depth-range", type=float, nargs=2, metavar=("MIN", "MAX"), help="override every view's depth range")
+    p.add_argument("--provider", default="auto", choices=["auto", "cpu", "cuda", "openvino"], help="onnxruntime execution provider")
+    p.add_argument("--threads", type=int, default=0, help="intra-op threads (0: onnxruntime's default)")
+    p.add_argument("--no-fusion", action="store_true", help="write depth maps only, no point cloud")
+    p.add_argument("--overwrite", action="store_true", help="replace outputs that already exist")
+    add_debug_flag(p)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from .mvsnet_format import read_mvsnet_scene
+    from .onnx_model import DepthModel
+    from .pipeline import InferOptions, infer_scene, write_summary
+    from .progress import Progress
+
+    if args.levels < 1:
+        raise InputError(None, f"--levels must be >= 1, got {args.levels}")
+    if args.interval_scale <= 0:
+        raise InputError(None, f"--interval-scale must be > 0, got {args.interval_scale}")
+    if args.depth_range and not (0 < args.depth_range[0] < args.depth_range[1]):
+        raise InputError(None, f"--depth-range needs 0 < MIN < MAX, got {args.depth_range}")
+    t0 = time.perf_counter()
+    model = DepthModel(args.onnx, provider=args.provider, threads=args.threads)
+    print(f"pva-infer: model {args.onnx}: {model.info.arch}, N={model.views}, D={','.join(map(str, model.info.depths))}; provider {model.provider}", file=sys.stderr)
+    scene = read_mvsnet_scene(args.scene)
+    out = args.output or os.path.basename(os.path.normpath(args.scene)) + "-pva"
+    options = InferOptions(
+        levels=args.levels,
+        depth_sampling=args.depth_sampling,
+        interval_scale=args.interval_scale,
+        depth_range=tuple(args.depth_range) if args.depth_range else None,
+        overwrite=args.overwrite,
+    )
+    refs = scene.reference_ids()
+    result = infer_scene(model, scene, out, options, Progress(len(refs)))
+    extra = {}
+    if not args.no_fusion:
+        extra["fusion"] = "fusion is not available in this version; depth maps only"
+    write_summary(os.path.join(out, "summary.json"), model, scene, result, extra)
+    secs = [v.seconds for v in result.views]
+    per = sum(secs) / len(secs) if secs else 0.0
+    print(
+        f"pva-infer: {len(result.views)} views in {time.perf_counter() - t0:.1f} s ({per:.2f} s/view), "
+        f"{len(result.skipped)} skipped; wrote {out}/depth_est, confidence, cams, summary.json",
+        file=sys.stderr,
+    )
+    for v in result.views:
+        if v.note:
+            print(f"pva-infer: view {v.ref}: {v.note}", file=sys.stderr)
+    for ref, why in result.skipped.items():
+        print(f"pva-infer: view {ref} skipped: {why}", file=sys.stderr)
+    return 0
+
+
+def main(argv=None) -> int:
+    return run_cli("pva-infer", build_parser(), run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

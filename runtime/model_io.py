@@ -1,0 +1,80 @@
+"""The contract between an exported ONNX model and the runtime.
+
+Graph (one pyramid level; run once per level with that level's images):
+
+inputs
+  ``images``        float32 [B, N, 3, H, W]  RGB in [0, 1]; view 0 is the reference
+  ``src_rot``       float32 [B, N-1, 3, 3]   rotation of ``P_src @ inv(P_ref)``
+  ``src_trans``     float32 [B, N-1, 3]      translation of the same
+  ``depth_values``  float32 [B, D]           depth hypotheses of the reference
+outputs
+  ``depth``         float32 [B, H/4, W/4]    soft-argmin depth
+  ``confidence``    float32 [B, H/4, W/4]    probability mass of 4 planes around it
+
+``P = [[K_f @ [R|t]], [0 0 0 1]]`` with ``K_f`` the image K whose first two rows
+are divided by 4 (feature resolution). H and W must be multiples of 32.
+
+metadata_props: ``pva.arch``, ``pva.views``, ``pva.depths`` (comma-separated,
+level 0 first), ``pva.cost_sign``, ``pva.depth_sampling``, ``pva.format``,
+``pva.source_sha256``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+FORMAT_VERSION = 1
+INPUTS = ("images", "src_rot", "src_trans", "depth_values")
+OUTPUTS = ("depth", "confidence")
+FEATURE_STRIDE = 4
+SIZE_MULTIPLE = 32
+REQUIRED_KEYS = ("pva.arch", "pva.views", "pva.depths", "pva.cost_sign", "pva.depth_sampling", "pva.format")
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    arch: str
+    views: int
+    depths: tuple[int, ...]
+    cost_sign: int
+    depth_sampling: str
+    format: int
+    source_sha256: str = ""
+
+    def to_metadata(self) -> dict[str, str]:
+        return {
+            "pva.arch": self.arch,
+            "pva.views": str(self.views),
+            "pva.depths": ",".join(str(d) for d in self.depths),
+            "pva.cost_sign": str(self.cost_sign),
+            "pva.depth_sampling": self.depth_sampling,
+            "pva.format": str(self.format),
+            "pva.source_sha256": self.source_sha256,
+        }
+
+    @classmethod
+    def from_metadata(cls, meta: dict[str, str]) -> "ModelInfo":
+        """Parse metadata; raises ValueError naming the missing or bad key."""
+        missing = [k for k in REQUIRED_KEYS if k not in meta]
+        if missing:
+            raise ValueError(f"not a pvamvsnet model: metadata lacks {', '.join(missing)}")
+        try:
+            info = cls(
+                arch=meta["pva.arch"],
+                views=int(meta["pva.views"]),
+                depths=tuple(int(d) for d in meta["pva.depths"].split(",")),
+                cost_sign=int(meta["pva.cost_sign"]),
+                depth_sampling=meta["pva.depth_sampling"],
+                format=int(meta["pva.format"]),
+                source_sha256=meta.get("pva.source_sha256", ""),
+            )
+        except ValueError:
+            raise ValueError("bad pva.* metadata (non-integer views, depths, cost sign or format)") from None
+        if info.format > FORMAT_VERSION:
+            raise ValueError(f"model format {info.format} is newer than this runtime's ({FORMAT_VERSION}); upgrade pvamvsnet")
+        if info.views < 2 or not info.depths or min(info.depths) <= 0:
+            raise ValueError(f"bad pva.* metadata: views {info.views}, depths {info.depths}")
+        return info
+
+    def depth_at(self, level: int) -> int:
+        """D for a pyramid level; the last value repeats for deeper levels."""
+        return self.depths[min(level, len(self.depths) - 1)]

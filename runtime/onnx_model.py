@@ -1,0 +1,117 @@
+"""Load an exported model once and run it on NumPy arrays (no torch)."""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import onnxruntime as ort
+
+from .camera import Camera, relative_projection
+from .errors import InputError
+from .model_io import FEATURE_STRIDE, INPUTS, OUTPUTS, SIZE_MULTIPLE, ModelInfo
+
+PROVIDERS = {
+    "cpu": "CPUExecutionProvider",
+    "cuda": "CUDAExecutionProvider",
+    "openvino": "OpenVINOExecutionProvider",
+}
+
+
+def choose_providers(provider: str = "auto") -> list[str]:
+    """``auto``: CUDA when this onnxruntime offers it, else CPU."""
+    available = ort.get_available_providers()
+    if provider == "auto":
+        return [PROVIDERS["cuda"], PROVIDERS["cpu"]] if PROVIDERS["cuda"] in available else [PROVIDERS["cpu"]]
+    name = PROVIDERS.get(provider)
+    if name is None:
+        raise InputError(None, f"unknown provider {provider!r} (choose auto, {', '.join(PROVIDERS)})")
+    if name not in available:
+        raise InputError(None, f"provider {provider} is not available in this onnxruntime (has: {', '.join(available)})")
+    return [name] if name == PROVIDERS["cpu"] else [name, PROVIDERS["cpu"]]
+
+
+@dataclass
+class DepthResult:
+    depth: np.ndarray  # [H/4, W/4] float32
+    confidence: np.ndarray  # [H/4, W/4] float32
+    camera: Camera  # the reference camera at the depth map's resolution
+
+
+class DepthModel:
+    """An exported pvamvsnet ONNX model.
+
+    >>> model = DepthModel("model.onnx")
+    >>> result = model.infer(images, cameras, depth_values)   # one reference view
+    """
+
+    def __init__(self, path: str | os.PathLike, provider: str = "auto", threads: int = 0):
+        self.path = os.fspath(path)
+        if not os.path.isfile(self.path):
+            raise InputError(self.path, "no such model file")
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = int(threads)
+        # The memory-pattern planner doubles peak memory for these volumes.
+        opts.enable_mem_pattern = False
+        opts.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(self.path, opts, providers=choose_providers(provider))
+        except InputError:
+            raise
+        except Exception as e:
+            msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise InputError(self.path, f"not a loadable ONNX model ({msg[:160]})") from None
+        meta = self.session.get_modelmeta().custom_metadata_map
+        try:
+            self.info = ModelInfo.from_metadata(meta)
+        except ValueError as e:
+            raise InputError(self.path, str(e)) from None
+        names_in = [i.name for i in self.session.get_inputs()]
+        names_out = [o.name for o in self.session.get_outputs()]
+        if names_in != list(INPUTS) or not set(OUTPUTS) <= set(names_out):
+            raise InputError(self.path, f"unexpected graph signature: inputs {names_in}, outputs {names_out}")
+        self.provider = self.session.get_providers()[0]
+
+    @property
+    def views(self) -> int:
+        return self.info.views
+
+    def run(self, images: np.ndarray, src_rot: np.ndarray, src_trans: np.ndarray, depth_values: np.ndarray):
+        """Raw graph call on batched arrays (see :mod:`pvamvs.runtime.model_io`)."""
+        feeds = {
+            "images": np.ascontiguousarray(images, dtype=np.float32),
+            "src_rot": np.ascontiguousarray(src_rot, dtype=np.float32),
+            "src_trans": np.ascontiguousarray(src_trans, dtype=np.float32),
+            "depth_values": np.ascontiguousarray(depth_values, dtype=np.float32),
+        }
+        depth, conf = self.session.run(list(OUTPUTS), feeds)
+        return depth, conf
+
+    def infer(self, images: list[np.ndarray], cameras: list[Camera], depth_values: np.ndarray) -> DepthResult:
+        """Depth of ``images[0]`` from it and its sources.
+
+        images: N arrays [H,W,3] float32 RGB in [0,1], all the same size, H and W
+        multiples of 32; cameras: their cameras at that image size;
+        depth_values: [D] hypotheses, D one of the model's ``pva.depths``.
+        """
+        n = self.info.views
+        if len(images) != n or len(cameras) != n:
+            raise ValueError(f"the model takes {n} views, got {len(images)} images and {len(cameras)} cameras")
+        h, w = images[0].shape[:2]
+        if h % SIZE_MULTIPLE or w % SIZE_MULTIPLE:
+            raise ValueError(f"image size {w}x{h} is not a multiple of {SIZE_MULTIPLE}")
+        if any(im.shape[:2] != (h, w) for im in images):
+            raise ValueError("all views of one reference must have the same size")
+        if len(depth_values) not in self.info.depths:
+            raise ValueError(f"the model takes D in {self.info.depths}, got {len(depth_values)}")
+        feat_cams = [c.scaled(1.0 / FEATURE_STRIDE) for c in cameras]
+        rel = [relative_projection(feat_cams[0], c) for c in feat_cams[1:]]
+        batch = np.stack([im.transpose(2, 0, 1) for im in images])[None]
+        depth, conf = self.run(
+            batch,
+            np.stack([r for r, _ in rel])[None],
+            np.stack([t for _, t in rel])[None],
+            np.asarray(depth_values, dtype=np.float32)[None],
+        )
+        return DepthResult(depth[0], conf[0], feat_cams[0])
