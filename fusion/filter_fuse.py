@@ -1,0 +1,221 @@
+"""Photometric + geometric filtering of depth maps and their fusion into one coloured cloud.
+
+API (plain functions over NumPy arrays; ``pva-infer`` calls these)::
+
+    fuse_depth_maps(cameras, depths, confs, images, pairs, options=None)
+        -> (points float32 [M,3], colors uint8 [M,3], stats list[ViewStats])
+
+* ``cameras: Mapping[int, Camera]`` -- the camera **of each depth map** (K at the
+  map's resolution; ``map_camera`` makes it from the image camera).
+* ``depths``/``confs: Mapping[int, ndarray]`` -- [h,w] depth and confidence per view
+  (cast to float32). A view is a reference when it is a key of ``pairs`` and has a
+  depth map; non-finite depths are dropped and counted, depths <= 0 mean "none".
+* ``images`` -- ``Mapping[int, ndarray]``, a callable ``view_id -> ndarray`` (called
+  once per view that yields points, so images can be loaded lazily), or ``None``
+  (colours 0). [H,W,3] RGB float in [0,1] or uint8, covering the same field as the
+  depth map at any resolution; see ``colors.sample_colors``.
+* ``pairs: Mapping[int, Sequence[int]]`` -- source ids per reference, best first
+  (pair.txt order). All of them are checked (``options.max_sources`` caps them);
+  sources without a depth map are skipped and listed in the view's stats.
+
+Rule, per reference pixel (MVSNet_pytorch's, which PVA-MVSNet also uses):
+
+* photometric: confidence > ``conf``;
+* geometric: consistent (``geometry.check_consistency``: reprojection < ``reproj``
+  px, relative depth difference < ``rel_depth``) with >= ``min_views`` sources;
+* fused depth = (reference depth + the consistent sources' reprojected depths) /
+  (1 + their count); the point is that depth back-projected along the pixel's ray.
+
+Only photometrically valid pixels go through the geometric check (the others can
+never be kept); ``geo_all_pixels=True`` checks every pixel so that the stats' ``geo``
+fraction and the masks are those of the reference's ``mask/*_geo.png``.
+
+``upsample=f`` fuses maps bilinearly upsampled by ``f`` with the cameras scaled to
+match (PVA-MVSNet fuses at twice the map size with halved thresholds: pass
+``reproj=0.5, rel_depth=0.005`` too). ``voxel`` down-samples the cloud at the end.
+
+Work is vectorised over pixels and over each view's sources, in blocks of bounded
+size; only one reference image is held at a time.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Sequence, Union
+
+import numpy as np
+
+from ..runtime.camera import Camera
+from .colors import sample_colors
+from .geometry import backproject, check_consistency, prepare_depth
+from .resample import upsample_bilinear
+from .voxel import voxel_downsample
+
+ImageSource = Union[Mapping[int, np.ndarray], Callable[[int], np.ndarray], None]
+
+
+@dataclass(frozen=True)
+class FusionOptions:
+    conf: float = 0.9
+    min_views: int = 3
+    reproj: float = 1.0
+    rel_depth: float = 0.01
+    max_sources: int | None = None
+    upsample: int = 1
+    voxel: float | None = None
+    geo_all_pixels: bool = False
+    keep_masks: bool = False
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.conf):
+            raise ValueError(f"conf must be a number, got {self.conf}")
+        if self.min_views < 0:
+            raise ValueError(f"min_views must be >= 0, got {self.min_views}")
+        if not self.reproj > 0 or not self.rel_depth > 0:
+            raise ValueError(f"reproj and rel_depth must be > 0, got {self.reproj}, {self.rel_depth}")
+        if self.max_sources is not None and self.max_sources < 1:
+            raise ValueError(f"max_sources must be >= 1, got {self.max_sources}")
+        if int(self.upsample) != self.upsample or self.upsample < 1:
+            raise ValueError(f"upsample must be a positive integer, got {self.upsample}")
+        if self.voxel is not None and not (self.voxel > 0 and np.isfinite(self.voxel)):
+            raise ValueError(f"voxel must be > 0, got {self.voxel}")
+
+
+@dataclass
+class ViewStats:
+    """Per reference view; fractions are of the view's ``pixels``."""
+
+    view: int
+    sources: list[int]
+    missing_sources: list[int]
+    pixels: int
+    nonfinite_depth: int
+    nonfinite_conf: int
+    photo: float
+    geo: float | None
+    final: float
+    points: int
+    masks: dict[str, np.ndarray] | None = field(default=None, repr=False)
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "masks"}
+
+
+def map_camera(image_camera: Camera, image_size: tuple[int, int], map_shape: tuple[int, int]) -> Camera:
+    """The camera of a depth map of ``map_shape`` (h, w) made from an image of
+    ``image_size`` (w, h): K's rows scaled by map_w / img_w and map_h / img_h."""
+    return image_camera.scaled(map_shape[1] / image_size[0], map_shape[0] / image_size[1])
+
+
+def _image_for(images: ImageSource, view: int) -> np.ndarray | None:
+    if images is None:
+        return None
+    if callable(images):
+        return images(view)
+    return images[view]
+
+
+def _as_map(a: np.ndarray, what: str, view: int) -> np.ndarray:
+    a = np.asarray(a)
+    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise ValueError(f"{what} of view {view} must be a 2-D map, got shape {a.shape}")
+    return a.astype(np.float32, copy=False)
+
+
+def fuse_depth_maps(
+    cameras: Mapping[int, Camera],
+    depths: Mapping[int, np.ndarray],
+    confs: Mapping[int, np.ndarray],
+    images: ImageSource,
+    pairs: Mapping[int, Sequence[int]],
+    options: FusionOptions | None = None,
+) -> tuple[np.ndarray, np.ndarray, list[ViewStats]]:
+    opt = options or FusionOptions()
+    f = int(opt.upsample)
+    maps: dict[int, np.ndarray] = {}
+    cams: dict[int, Camera] = {}
+    for v, d in depths.items():
+        d = _as_map(d, "depth", v)
+        if v not in cameras:
+            raise ValueError(f"view {v} has a depth map but no camera")
+        cams[v] = cameras[v].scaled(f) if f > 1 else cameras[v]
+        maps[v] = upsample_bilinear(d, f) if f > 1 else d
+    prepared: dict[int, np.ndarray] = {}
+
+    def source_map(v: int) -> np.ndarray:
+        if v not in prepared:
+            prepared[v] = prepare_depth(maps[v])
+        return prepared[v]
+
+    conf_t = np.float32(opt.conf)
+    all_pts: list[np.ndarray] = []
+    all_rgb: list[np.ndarray] = []
+    stats: list[ViewStats] = []
+    for ref, listed in pairs.items():
+        if ref not in maps:
+            continue
+        if ref not in confs:
+            raise ValueError(f"view {ref} has a depth map but no confidence map")
+        depth = maps[ref]
+        conf = _as_map(confs[ref], "confidence", ref)
+        if conf.shape != depths[ref].shape:
+            raise ValueError(f"view {ref}: confidence {conf.shape} and depth {depths[ref].shape} differ in shape")
+        if f > 1:
+            conf = upsample_bilinear(conf, f)
+        listed = [s for s in listed if s != ref]
+        if opt.max_sources is not None:
+            listed = listed[: opt.max_sources]
+        used = [s for s in listed if s in maps]
+        missing = [s for s in listed if s not in maps]
+
+        finite_d = np.isfinite(depth)
+        finite_c = np.isfinite(conf)
+        photo = finite_c & (conf > conf_t)
+        valid = finite_d & (depth > 0)
+        cand = valid if opt.geo_all_pixels else (valid & photo)
+        ys, xs = np.nonzero(cand)
+        d_c = depth[ys, xs]
+        counts, sums = check_consistency(
+            cams[ref], xs, ys, d_c, [(cams[s], source_map(s)) for s in used], opt.reproj, opt.rel_depth
+        )
+        geo_c = counts >= opt.min_views
+        keep = geo_c & photo[ys, xs]
+        # Float32 sum then a float64 division by the count, as the reference averages.
+        fused = (sums[keep] + d_c[keep]) / (counts[keep].astype(np.int64) + 1)
+        kx, ky = xs[keep], ys[keep]
+        pts = backproject(cams[ref], kx, ky, fused).astype(np.float32)
+        if len(pts):
+            img = _image_for(images, ref)
+            rgb = sample_colors(img, kx, ky, depth.shape) if img is not None else np.zeros((len(pts), 3), np.uint8)
+        else:
+            rgb = np.zeros((0, 3), np.uint8)
+        all_pts.append(pts)
+        all_rgb.append(rgb)
+
+        npx = depth.size
+        masks = None
+        if opt.keep_masks:
+            geo_m = np.zeros(depth.shape, bool)
+            geo_m[ys, xs] = geo_c
+            final_m = np.zeros(depth.shape, bool)
+            final_m[ky, kx] = True
+            masks = {"photo": photo, "geo": geo_m, "final": final_m}
+        stats.append(
+            ViewStats(
+                view=ref,
+                sources=used,
+                missing_sources=missing,
+                pixels=npx,
+                nonfinite_depth=int(npx - finite_d.sum()),
+                nonfinite_conf=int(npx - finite_c.sum()),
+                photo=float(photo.sum() / npx),
+                geo=float(geo_c.sum() / npx) if opt.geo_all_pixels else None,
+                final=float(keep.sum() / npx),
+                points=int(len(pts)),
+                masks=masks,
+            )
+        )
+    points = np.concatenate(all_pts) if all_pts else np.zeros((0, 3), np.float32)
+    colors = np.concatenate(all_rgb) if all_rgb else np.zeros((0, 3), np.uint8)
+    if opt.voxel is not None:
+        points, colors = voxel_downsample(points, colors, opt.voxel)
+    return points, colors, stats
