@@ -65,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
     for c in checks:
         print(
             f"pva-export: verified against torch at {c.width}x{c.height}, D={c.depth}: depth median rel "
-            f"{c.depth_median_rel:.1e}, max rel {c.depth_max_rel:.1e}, confidence>0.5 agreement {c.confidence_mask_agreement:.4f}",
+            f"{c.depth_median_rel:.1e}, max rel {c.depth_max_rel:.1e}; confidence max abs {c.confidence_max_abs:.1e}, "
+            f">0.5 agreement {c.confidence_mask_agreement:.4f}",
             file=sys.stderr,
         )
     size_mb = os.path.getsize(out) / 2**20

@@ -74,27 +74,44 @@ def example_inputs(views: int, depth: int, height: int, width: int, seed: int = 
 
 @dataclass
 class Verification:
+    """torch vs onnxruntime on one input.
+
+    The confidence is a sum over the 4 planes at trunc(E[plane]); a 1e-7 change
+    of E[plane] next to an integer moves the whole window, so its value is only
+    compared where E[plane] is at least 1e-3 from an integer (``confidence_max_abs``),
+    and the > 0.5 mask where the value is at least 1e-3 from 0.5.
+    """
+
     height: int
     width: int
     depth: int
     depth_median_rel: float
     depth_max_rel: float
+    confidence_max_abs: float
     confidence_mask_agreement: float
 
-    def ok(self, median_tol: float = 1e-5, max_tol: float = 1e-3, agree_tol: float = 0.999) -> bool:
+    def ok(self, median_tol: float = 1e-5, max_tol: float = 1e-3, conf_tol: float = 1e-3, agree_tol: float = 0.999) -> bool:
         return (
             self.depth_median_rel <= median_tol
             and self.depth_max_rel <= max_tol
+            and self.confidence_max_abs <= conf_tol
             and self.confidence_mask_agreement >= agree_tol
         )
 
 
-def compare_outputs(torch_out, ort_out, height, width, depth) -> Verification:
+def compare_outputs(torch_out, ort_out, depth_values: np.ndarray) -> Verification:
+    """Compare (depth, confidence) pairs for linearly spaced ``depth_values`` [D]."""
     d_t, c_t = (np.asarray(a, dtype=np.float64) for a in torch_out)
     d_o, c_o = (np.asarray(a, dtype=np.float64) for a in ort_out)
     rel = np.abs(d_o - d_t) / np.maximum(np.abs(d_t), 1e-12)
-    agree = float(np.mean((c_o > 0.5) == (c_t > 0.5)))
-    return Verification(height, width, depth, float(np.median(rel)), float(rel.max()), agree)
+    dv = np.asarray(depth_values, dtype=np.float64).ravel()
+    plane = (d_t - dv[0]) / (dv[1] - dv[0])
+    stable = np.abs(plane - np.round(plane)) > 1e-3
+    conf_err = float(np.abs(c_o - c_t)[stable].max()) if stable.any() else 0.0
+    clear = np.abs(c_t - 0.5) > 1e-3
+    agree = float(np.mean((c_o > 0.5)[clear] == (c_t > 0.5)[clear])) if clear.any() else 1.0
+    h, w = d_t.shape[-2:]
+    return Verification(h * 4, w * 4, len(dv), float(np.median(rel)), float(rel.max()), conf_err, agree)
 
 
 def verify_against_torch(net: DepthNet, onnx_bytes: bytes, views: int, depth: int, height: int, width: int) -> Verification:
@@ -105,7 +122,7 @@ def verify_against_torch(net: DepthNet, onnx_bytes: bytes, views: int, depth: in
     ort_out = sess.run(list(OUTPUTS), feeds)
     with torch.no_grad():
         out = net(*(torch.from_numpy(feeds[k]) for k in INPUTS))
-    return compare_outputs((out["depth"].numpy(), out["confidence"].numpy()), ort_out, height, width, depth)
+    return compare_outputs((out["depth"].numpy(), out["confidence"].numpy()), ort_out, feeds["depth_values"][0])
 
 
 def export_onnx(
@@ -175,8 +192,8 @@ def export_onnx(
         c = bad[0]
         raise RuntimeError(
             f"onnxruntime disagrees with torch at {c.height}x{c.width}, D={c.depth}: depth median rel "
-            f"{c.depth_median_rel:.2e}, max rel {c.depth_max_rel:.2e}, confidence mask agreement "
-            f"{c.confidence_mask_agreement:.4f}"
+            f"{c.depth_median_rel:.2e}, max rel {c.depth_max_rel:.2e}, confidence max abs "
+            f"{c.confidence_max_abs:.2e}, mask agreement {c.confidence_mask_agreement:.4f}"
         )
     with atomic_path(out_path) as tmp:
         with open(tmp, "wb") as f:

@@ -17,7 +17,7 @@ def format_cam(cam: Camera, depth_values: np.ndarray | None = None) -> str:
     lines.append("")
     if depth_values is not None and len(depth_values) > 1:
         d = np.asarray(depth_values, dtype=np.float64)
-        lines.append(f"{d[0]!r} {float(d[1] - d[0])!r} {len(d)} {d[-1]!r}")
+        lines.append(f"{float(d[0])!r} {float(d[1] - d[0])!r} {len(d)} {float(d[-1])!r}")
     return "\n".join(lines) + "\n"
 
 

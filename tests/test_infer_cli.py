@@ -1,0 +1,89 @@
+"""pva-infer end to end on a small generated scene, against the torch model."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from pvamvs.models import ModelConfig, build_model
+from pvamvs.models.checkpoint import save_checkpoint
+from pvamvs.models.warping import relative_projection
+from pvamvs.runtime.images import load_image
+from pvamvs.runtime.mvsnet_format import read_mvsnet_scene
+from pvamvs.runtime.pfm import read_pfm
+
+from conftest import run_cmd
+from scene_factory import write_scene
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    d = tmp_path_factory.mktemp("model")
+    torch.manual_seed(0)
+    net = build_model(ModelConfig(arch="vamvsnet", views=3, depths=(16,), cost_sign=-1)).eval()
+    ck = d / "m.ckpt"
+    save_checkpoint(ck, net, epoch=0)
+    run_cmd("pva-export", str(ck))
+    return net, d / "m.onnx"
+
+
+def test_pva_infer_writes_maps_equal_to_torch(exported, tmp_path):
+    net, onnx_path = exported
+    scene_dir = write_scene(tmp_path / "scene")
+    out = tmp_path / "out"
+    proc = run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(out), "--no-fusion")
+    assert "4 views" in proc.stderr and "CPUExecutionProvider" in proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert [v["sources"] for v in summary["views"]][0] == [1, 2]
+
+    scene = read_mvsnet_scene(scene_dir)
+    ids = [0, 1, 2]
+    imgs = torch.from_numpy(np.stack([load_image(scene.views[i].image_path).transpose(2, 0, 1) for i in ids]))[None]
+    P = []
+    for i in ids:
+        c = scene.views[i].camera.scaled(0.25)
+        P.append(torch.from_numpy(c.projection()))
+    P = torch.stack(P)[None].float()
+    rot, trans = relative_projection(P[:, :1], P[:, 1:])
+    hyp = torch.tensor([1.0 + 0.05 * i for i in range(16)])[None]
+    with torch.no_grad():
+        ref = net(imgs, rot, trans, hyp)
+    depth = read_pfm(out / "depth_est" / "00000000.pfm")
+    conf = read_pfm(out / "confidence" / "00000000.pfm")
+    assert depth.shape == (16, 24)
+    rel = np.abs(depth - ref["depth"][0].numpy()) / ref["depth"][0].numpy()
+    assert np.median(rel) < 1e-5 and rel.max() < 1e-3
+    assert np.mean((conf > 0.5) == (ref["confidence"][0].numpy() > 0.5)) > 0.99
+    assert (out / "cams" / "00000000_cam.txt").exists()
+
+
+def test_pyramid_levels_are_written(exported, tmp_path):
+    _, onnx_path = exported
+    scene_dir = write_scene(tmp_path / "scene", size=(128, 128))
+    out = tmp_path / "out"
+    run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(out), "--no-fusion", "--levels", "2")
+    assert read_pfm(out / "levels" / "0" / "depth_est" / "00000003.pfm").shape == (32, 32)
+    assert read_pfm(out / "levels" / "1" / "depth_est" / "00000003.pfm").shape == (16, 16)
+    assert np.array_equal(read_pfm(out / "levels" / "0" / "depth_est" / "00000003.pfm"), read_pfm(out / "depth_est" / "00000003.pfm"))
+
+
+def test_existing_outputs_are_not_overwritten(exported, tmp_path):
+    _, onnx_path = exported
+    scene_dir = write_scene(tmp_path / "scene")
+    out = tmp_path / "out"
+    run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(out), "--no-fusion")
+    before = (out / "depth_est" / "00000000.pfm").read_bytes()
+    again = run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(out), "--no-fusion", check=False)
+    assert again.returncode == 2 and "--overwrite" in again.stderr and "Traceback" not in again.stderr
+    assert (out / "depth_est" / "00000000.pfm").read_bytes() == before
+    run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(out), "--no-fusion", "--overwrite")
+
+
+def test_not_an_onnx_model_is_one_line(tmp_path):
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"not onnx at all")
+    scene_dir = write_scene(tmp_path / "scene")
+    proc = run_cmd("pva-infer", "--onnx", str(bad), str(scene_dir), "-o", str(tmp_path / "o"), check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith(f"pva-infer: error: {bad}: not a loadable ONNX model")
+    assert proc.stderr.strip().count("\n") == 0
