@@ -46,9 +46,10 @@ import numpy as np
 
 from ..runtime.camera import Camera
 
-# Pixel-source pairs per block: bounds the temporaries (about 20 float64 arrays of
-# this many elements, ~40 MB) whatever the map size, and keeps them near cache size.
-BLOCK_ELEMENTS = 1 << 18
+# Pixel-source pairs per block: bounds the temporaries (a dozen float64 arrays of
+# this many elements, a few MB) whatever the map size; about the L2 size, where
+# measured fastest (4x fewer or more elements: 10-50% slower).
+BLOCK_ELEMENTS = 1 << 16
 
 # cv2.remap refuses maps with a side >= SHRT_MAX; flat pixel lists are folded into
 # rows of this width.
@@ -116,45 +117,64 @@ def check_consistency(
     n_src = len(sources)
     if n == 0 or n_src == 0:
         return counts, sums
-    fwd = np.stack([pixel_transform(ref_camera, cam) for cam, _ in sources])  # [S,3,4]
+    fwd = np.concatenate([pixel_transform(ref_camera, cam) for cam, _ in sources])  # [3S,4]
     back = np.stack([pixel_transform(cam, ref_camera) for cam, _ in sources])  # [S,3,4]
-    fwd_rot = np.ascontiguousarray(fwd[:, :, :3].reshape(3 * n_src, 3))
-    fwd_t = fwd[:, :, 3].reshape(3 * n_src, 1)
-    back_rot = np.ascontiguousarray(back[:, :, :3])
-    back_t = back[:, :, 3:]
     tol_rel = np.float32(rel_depth)
-    block = max(1, BLOCK_ELEMENTS // n_src)
+    # sqrt(e) < reproj  <=>  e < reproj**2 (saves a pass over every pixel-source pair).
+    tol_px2 = float(reproj) ** 2
+    block = max(1, min(n, BLOCK_ELEMENTS // n_src))
+    # Work arrays reused by every block; a view's last block uses their leading part.
+    ray = np.empty((4, block))
+    back_in = np.empty((n_src, 4, block))
+    back_in[:, 3] = 1.0
+    u32 = np.empty((n_src, block), np.float32)
+    v32 = np.empty((n_src, block), np.float32)
     for lo in range(0, n, block):
         hi = min(n, lo + block)
         m = hi - lo
         xb = np.asarray(x[lo:hi], dtype=np.float64)
         yb = np.asarray(y[lo:hi], dtype=np.float64)
         d32 = np.asarray(depth[lo:hi], dtype=np.float32)
-        ray = np.empty((3, m))
-        ray[0], ray[1], ray[2] = xb, yb, 1.0
-        # Into every source at once: one matrix product for all S sources.
-        h = fwd_rot @ ray
-        h *= d32.astype(np.float64)
-        h += fwd_t
-        h = h.reshape(n_src, 3, m)
-        uv1 = np.empty((n_src, 3, m))
-        np.divide(h[:, 0], h[:, 2], out=uv1[:, 0])
-        np.divide(h[:, 1], h[:, 2], out=uv1[:, 1])
-        uv1[:, 2] = 1.0
-        sampled = np.empty((n_src, 1, m))
+        r = ray[:, :m]
+        r[2] = d32
+        np.multiply(xb, r[2], out=r[0])
+        np.multiply(yb, r[2], out=r[1])
+        r[3] = 1.0
+        # Into all S sources with one matrix product: h = d_src * [u, v, 1].
+        h = (fwd @ r).reshape(n_src, 3, m)
+        bi = back_in if m == block else np.ascontiguousarray(back_in[:, :, :m])
+        u, v, ds = bi[:, 0], bi[:, 1], bi[:, 2]
+        # One division and two products instead of two divisions (the costliest
+        # step); the float32 coordinates remap sees are the same.
+        w = np.divide(1.0, h[:, 2])
+        np.multiply(h[:, 0], w, out=u)
+        np.multiply(h[:, 1], w, out=v)
+        uf, vf = u32[:, :m], v32[:, :m]
+        uf[...] = u
+        vf[...] = v
         for s, (_, src_depth) in enumerate(sources):
-            sampled[s, 0] = remap_flat(src_depth, uv1[s, 0].astype(np.float32), uv1[s, 1].astype(np.float32))
-        # ...and back into the reference with the sampled source depths.
-        q = np.matmul(back_rot, uv1)
-        q *= sampled
-        q += back_t
+            ds[s] = remap_flat(src_depth, uf[s], vf[s])
+        # Back into the reference from [u ds, v ds, ds, 1]: q = d' * [x', y', 1].
+        u *= ds
+        v *= ds
+        q = np.matmul(back[:, :, :], bi)
         z = q[:, 2]
-        xr = (q[:, 0] / z).astype(np.float32)
-        yr = (q[:, 1] / z).astype(np.float32)
+        w = np.divide(1.0, z, out=w)
+        xr = np.empty((n_src, m), np.float32)
+        yr = np.empty((n_src, m), np.float32)
+        np.multiply(q[:, 0], w, out=xr, casting="unsafe")
+        np.multiply(q[:, 1], w, out=yr, casting="unsafe")
         zr = z.astype(np.float32)
-        dist = np.sqrt((xr - xb) ** 2 + (yr - yb) ** 2)
-        rel = np.abs(zr - d32) / d32
-        ok = (dist < reproj) & (rel < tol_rel)
+        err = np.subtract(xr, xb, dtype=np.float64)
+        err *= err
+        dy = np.subtract(yr, yb, dtype=np.float64)
+        dy *= dy
+        err += dy
+        ok = err < tol_px2
+        rel = zr - d32
+        np.abs(rel, out=rel)
+        rel /= d32
+        ok &= rel < tol_rel
         counts[lo:hi] = ok.sum(axis=0, dtype=np.int32)
         if sums is not None:
             acc = sums[lo:hi]
