@@ -12,13 +12,17 @@ from .errors import InputError
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pva-infer", description="Depth and confidence maps for every view of a calibrated scene (no PyTorch).")
-    p.add_argument("scene", help="scene folder (MVSNet layout: images/, cams/, pair.txt)")
+    p.add_argument("scene", help="scene folder: MVSNet (images/, cams/, pair.txt), COLMAP (sparse/ + images/) or Middlebury (*_par.txt)")
+    p.add_argument("--format", choices=["mvsnet", "colmap", "middlebury"], help="scene layout (default: detected)")
     p.add_argument("--onnx", required=True, help="model exported by pva-export")
     p.add_argument("-o", "--output", help="output folder (default: ./<scene name>-pva)")
     p.add_argument("--levels", type=int, default=1, help="pyramid levels, downsampling 2 (default 1)")
     p.add_argument("--depth-sampling", choices=["linear", "inverse"], help="hypothesis sampling (default: the model's)")
     p.add_argument("--interval-scale", type=float, default=1.0, help="MVSNet interval scale: interval = file interval * S")
-    p.add_argument("--depth-range", type=float, nargs=2, metavar=("MIN", "MAX"), help="override every view's depth range")
+    p.add_argument("--depth-range", type=float, nargs=2, metavar=("MIN", "MAX"), help="every view's depth range (overrides the scene's)")
+    p.add_argument("--bbox", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"), help="scene bounding box, for depth ranges the scene lacks")
+    p.add_argument("--max-size", type=int, help="cap the longest image side (pixels) before the network")
+    p.add_argument("--no-preview", action="store_true", help="do not write OUT/preview/*.png")
     p.add_argument("--provider", default="auto", choices=["auto", "cpu", "cuda", "openvino"], help="onnxruntime execution provider")
     p.add_argument("--threads", type=int, default=0, help="intra-op threads (0: onnxruntime's default)")
     p.add_argument("--no-fusion", action="store_true", help="write depth maps only, no point cloud")
@@ -28,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .mvsnet_format import read_mvsnet_scene
+    from .scene_loader import load_scene
     from .onnx_model import DepthModel
     from .pipeline import InferOptions, infer_scene, write_summary
     from .progress import Progress
@@ -39,17 +43,28 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(None, f"--interval-scale must be > 0, got {args.interval_scale}")
     if args.depth_range and not (0 < args.depth_range[0] < args.depth_range[1]):
         raise InputError(None, f"--depth-range needs 0 < MIN < MAX, got {args.depth_range}")
+    if args.bbox and not all(a < b for a, b in zip(args.bbox[:3], args.bbox[3:])):
+        raise InputError(None, "--bbox needs X0 < X1, Y0 < Y1 and Z0 < Z1")
+    if args.max_size is not None and args.max_size < 32:
+        raise InputError(None, f"--max-size must be at least 32, got {args.max_size}")
     t0 = time.perf_counter()
     model = DepthModel(args.onnx, provider=args.provider, threads=args.threads)
     print(f"pva-infer: model {args.onnx}: {model.info.arch}, N={model.views}, D={','.join(map(str, model.info.depths))}; provider {model.provider}", file=sys.stderr)
-    scene = read_mvsnet_scene(args.scene)
+    scene = load_scene(
+        args.scene,
+        args.format,
+        depth_range=tuple(args.depth_range) if args.depth_range else None,
+        bbox=tuple(args.bbox) if args.bbox else None,
+    )
+    print(f"pva-infer: scene {args.scene}: {scene.format}, {len(scene.views)} views; " + "; ".join(scene.notes), file=sys.stderr)
     out = args.output or os.path.basename(os.path.normpath(args.scene)) + "-pva"
     options = InferOptions(
         levels=args.levels,
         depth_sampling=args.depth_sampling,
         interval_scale=args.interval_scale,
-        depth_range=tuple(args.depth_range) if args.depth_range else None,
+        max_size=args.max_size,
         overwrite=args.overwrite,
+        previews=not args.no_preview,
     )
     refs = scene.reference_ids()
     result = infer_scene(model, scene, out, options, Progress(len(refs)))

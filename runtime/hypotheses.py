@@ -19,15 +19,18 @@ def depth_hypotheses(
     inverse: ``1 / linspace(1/dmin, 1/dmax, num, endpoint=False)`` with
     ``dmax = dmin + D_file * interval`` (D_file = the cam file's plane count,
     else ``num``), i.e. uniform steps in inverse depth.
-    With ``depth_range`` the range is given explicitly: linear spans
-    [dmin, dmax) in ``num`` steps, inverse as above.
+    With ``depth_range`` (or a camera with depth_min/depth_max but no interval,
+    as COLMAP, Middlebury and --bbox give) linear spans [dmin, dmax) in ``num``
+    steps and inverse as above.
     """
+    if depth_range is None and cam.depth_interval is None:
+        if cam.depth_min is None or cam.depth_max is None:
+            raise ValueError("the camera has no depth range")
+        depth_range = (cam.depth_min, cam.depth_max)
     if depth_range is not None:
         dmin, dmax = depth_range
         interval = (dmax - dmin) / num
     else:
-        if cam.depth_min is None or cam.depth_interval is None:
-            raise ValueError("the camera has no depth range")
         dmin = cam.depth_min
         interval = cam.depth_interval * interval_scale
         d_file = cam.depth_num if cam.depth_num else num

@@ -1,8 +1,16 @@
 """Whole-scene inference: scene -> per-view inputs -> network -> depth maps on disk.
 
-Source rule: each reference uses the first N-1 sources of its pair list. A
-view with fewer (but at least one) repeats its sources in order to fill the
-N-1 slots; a view with none is skipped. Both are reported in the summary.
+Source rule: each reference uses the first N-1 sources of its pair list. A view
+with fewer (but at least one) repeats its sources in order to fill the N-1
+slots; a view with none is skipped. Both are reported in the summary.
+
+Output layout (view ids as ``%08d``)::
+
+    OUT/depth_est/, OUT/confidence/   level-0 maps (PFM)
+    OUT/cams/                          the camera of each level-0 map
+    OUT/levels/k/{depth_est,confidence,cams}/   every level, when levels > 1
+    OUT/preview/                       image | depth | confidence panels
+    OUT/pair.txt, OUT/summary.json
 """
 from __future__ import annotations
 
@@ -15,13 +23,14 @@ import numpy as np
 
 from .atomic import write_bytes_atomic
 from .cam_writer import write_cam
+from .camera import Camera
 from .errors import InputError
 from .hypotheses import depth_hypotheses
-from .images import load_image
 from .onnx_model import DepthModel
 from .pfm import write_pfm
+from .preview import preview_panel, write_preview
 from .progress import Progress
-from .pyramid import level_image
+from .pyramid import base_image, level_image, resize_to
 from .scene import Scene
 
 
@@ -30,13 +39,15 @@ class InferOptions:
     levels: int = 1
     depth_sampling: str | None = None  # None: the model's pva.depth_sampling
     interval_scale: float = 1.0
-    depth_range: tuple[float, float] | None = None
+    max_size: int | None = None
     overwrite: bool = False
+    previews: bool = True
 
 
 @dataclass
 class ViewRecord:
     ref: int
+    name: str
     sources: list[int]
     seconds: float
     depth_range: tuple[float, float]
@@ -48,8 +59,8 @@ class SceneResult:
     out_dir: str
     views: list[ViewRecord] = field(default_factory=list)
     skipped: dict[int, str] = field(default_factory=dict)
-    # level -> ref -> (depth, confidence, camera at depth-map resolution)
-    maps: dict = field(default_factory=dict)
+    # level -> ref -> (depth, confidence, camera at the map's resolution)
+    maps: dict[int, dict[int, tuple[np.ndarray, np.ndarray, Camera]]] = field(default_factory=dict)
 
 
 def select_sources(pairs: list[int], num: int) -> tuple[list[int], str]:
@@ -62,35 +73,82 @@ def select_sources(pairs: list[int], num: int) -> tuple[list[int], str]:
     return chosen, f"only {len(pairs)} sources, repeated to fill {num}"
 
 
-def level_dir(out_dir: str, level: int, levels: int) -> str:
-    """Level 0 goes to OUT/ itself; with a pyramid every level also to OUT/levels/k."""
-    return os.path.join(out_dir, "levels", str(level))
+def map_folders(out_dir: str, level: int, levels: int) -> list[str]:
+    """Where level ``level``'s maps go: OUT itself for level 0, and OUT/levels/k
+    for every level of a pyramid."""
+    folders = [out_dir] if level == 0 else []
+    if levels > 1:
+        folders.append(os.path.join(out_dir, "levels", str(level)))
+    return folders
 
 
 def _outputs_of(out_dir: str, ref: int, levels: int) -> list[str]:
-    paths = [os.path.join(out_dir, sub, f"{ref:08d}.pfm") for sub in ("depth_est", "confidence")]
-    if levels > 1:
-        for k in range(levels):
-            paths += [os.path.join(level_dir(out_dir, k, levels), sub, f"{ref:08d}.pfm") for sub in ("depth_est", "confidence")]
-    return paths
+    return [
+        os.path.join(folder, sub, f"{ref:08d}.pfm")
+        for k in range(levels)
+        for folder in map_folders(out_dir, k, levels)
+        for sub in ("depth_est", "confidence")
+    ]
 
 
-def prepare_output(out_dir: str, refs: list[int], levels: int, overwrite: bool) -> None:
+def prepare_output(out_dir: str, refs: list[int], options: InferOptions) -> None:
+    subs = ["depth_est", "confidence", "cams"]
     try:
-        os.makedirs(out_dir, exist_ok=True)
-        for sub in ("depth_est", "confidence", "cams"):
-            os.makedirs(os.path.join(out_dir, sub), exist_ok=True)
-        for k in range(levels if levels > 1 else 0):
-            for sub in ("depth_est", "confidence"):
-                os.makedirs(os.path.join(level_dir(out_dir, k, levels), sub), exist_ok=True)
+        for k in range(options.levels):
+            for folder in map_folders(out_dir, k, options.levels):
+                for sub in subs:
+                    os.makedirs(os.path.join(folder, sub), exist_ok=True)
+        if options.previews:
+            os.makedirs(os.path.join(out_dir, "preview"), exist_ok=True)
     except OSError as e:
         raise InputError(out_dir, f"cannot create output folder ({e.strerror})") from None
     if not os.access(out_dir, os.W_OK):
         raise InputError(out_dir, "output folder is not writable")
-    if not overwrite:
-        existing = [p for r in refs for p in _outputs_of(out_dir, r, levels) if os.path.exists(p)]
+    if not options.overwrite:
+        existing = [p for r in refs for p in _outputs_of(out_dir, r, options.levels) if os.path.exists(p)]
         if existing:
             raise InputError(existing[0], f"output exists ({len(existing)} files); pass --overwrite to replace them")
+
+
+class ImageCache:
+    """Each view's level images, made once and shared by every reference using them."""
+
+    def __init__(self, scene: Scene, max_size: int | None):
+        self.scene = scene
+        self.max_size = max_size
+        self.base: dict[int, tuple[np.ndarray, Camera]] = {}
+        self.levels: dict[tuple[int, int], tuple[np.ndarray, Camera]] = {}
+
+    def get(self, vid: int, level: int = -1) -> tuple[np.ndarray, Camera]:
+        if vid not in self.base:
+            self.base[vid] = base_image(self.scene.views[vid], self.max_size)
+        if level < 0:
+            return self.base[vid]
+        key = (vid, level)
+        if key not in self.levels:
+            self.levels[key] = level_image(*self.base[vid], level)
+        return self.levels[key]
+
+    def release(self, keep: set[int]) -> None:
+        """Drop images no remaining reference needs (bounded memory on big scenes)."""
+        for vid in [v for v in self.base if v not in keep]:
+            del self.base[vid]
+        for key in [k for k in self.levels if k[0] not in keep]:
+            del self.levels[key]
+
+
+def infer_view(
+    model: DepthModel, cache: ImageCache, ids: list[int], level: int, sampling: str, interval_scale: float
+):
+    """One reference (``ids[0]``) at one level -> (DepthResult, hypotheses)."""
+    imgs, cams = zip(*(cache.get(v, level) for v in ids))
+    imgs, cams = list(imgs), list(cams)
+    h, w = imgs[0].shape[:2]
+    for j in range(1, len(imgs)):
+        if imgs[j].shape[:2] != (h, w):  # views of different sizes: bring sources to the reference's
+            imgs[j], cams[j] = resize_to(imgs[j], cams[j], w, h)
+    hyp = depth_hypotheses(cams[0], model.info.depth_at(level), sampling, interval_scale)
+    return model.infer(imgs, cams, hyp), hyp
 
 
 def infer_scene(
@@ -100,81 +158,68 @@ def infer_scene(
     options: InferOptions | None = None,
     progress: Progress | None = None,
 ) -> SceneResult:
-    """Run every reference view of ``scene`` at each pyramid level and write
-    ``OUT/depth_est``, ``OUT/confidence``, ``OUT/cams`` (level 0) and, for
-    ``levels > 1``, ``OUT/levels/k/{depth_est,confidence,cams}``."""
+    """Run every reference view of ``scene`` at each pyramid level; write the
+    layout in the module docstring; return the maps too."""
     options = options or InferOptions()
     out_dir = os.fspath(out_dir)
     sampling = options.depth_sampling or model.info.depth_sampling
     num_src = model.views - 1
     refs = scene.reference_ids()
-    prepare_output(out_dir, refs, options.levels, options.overwrite)
+    prepare_output(out_dir, refs, options)
+    write_bytes_atomic(os.path.join(out_dir, "pair.txt"), format_pairs(scene).encode())
     result = SceneResult(out_dir)
-    cache: dict[int, np.ndarray] = {}
-
-    def image(vid: int) -> np.ndarray:
-        if vid not in cache:
-            cache[vid] = load_image(scene.views[vid].image_path)
-        return cache[vid]
-
+    cache = ImageCache(scene, options.max_size)
     progress = progress or Progress(len(refs), enabled=False)
-    for ref in refs:
-        sources, note = select_sources(scene.pairs[ref], num_src)
+    plan = {ref: select_sources(scene.pairs[ref], num_src) for ref in refs}
+    for i, ref in enumerate(refs):
+        sources, note = plan[ref]
         if not sources:
             result.skipped[ref] = note
             progress.step(f"view {ref} skipped")
             continue
-        ids = [ref] + sources
-        cam_ref = scene.views[ref].camera
-        if options.depth_range is None and cam_ref.depth_min is None:
-            raise InputError(scene.views[ref].image_path, "no depth range for this view (its cam file has no depth line)")
         t0 = time.perf_counter()
         for k in range(options.levels):
-            imgs, cams = [], []
-            for vid in ids:
-                im, cam = level_image(image(vid), scene.views[vid].camera, k)
-                imgs.append(im)
-                cams.append(cam)
-            sizes = {im.shape[:2] for im in imgs}
-            if len(sizes) > 1:
-                # Views of different sizes: bring sources to the reference's size.
-                import cv2
-
-                h, w = imgs[0].shape[:2]
-                for j in range(1, len(imgs)):
-                    sh, sw = imgs[j].shape[:2]
-                    imgs[j] = cv2.resize(imgs[j], (w, h), interpolation=cv2.INTER_AREA)
-                    cams[j] = cams[j].scaled(w / sw, h / sh)
-            d = model.info.depth_at(k)
-            hyp = depth_hypotheses(cam_ref, d, sampling, options.interval_scale, options.depth_range)
-            res = model.infer(imgs, cams, hyp)
+            res, hyp = infer_view(model, cache, [ref] + sources, k, sampling, options.interval_scale)
             result.maps.setdefault(k, {})[ref] = (res.depth, res.confidence, res.camera)
-            targets = [out_dir] if k == 0 else []
-            if options.levels > 1:
-                targets.append(level_dir(out_dir, k, options.levels))
-            for folder in targets:
+            for folder in map_folders(out_dir, k, options.levels):
                 write_pfm(os.path.join(folder, "depth_est", f"{ref:08d}.pfm"), res.depth)
                 write_pfm(os.path.join(folder, "confidence", f"{ref:08d}.pfm"), res.confidence)
-                os.makedirs(os.path.join(folder, "cams"), exist_ok=True)
                 write_cam(os.path.join(folder, "cams", f"{ref:08d}_cam.txt"), res.camera, hyp)
             if k == 0:
                 rng = (float(hyp[0]), float(hyp[-1]))
+                depth0, conf0 = res.depth, res.confidence
         dt = time.perf_counter() - t0
-        result.views.append(ViewRecord(ref, sources, dt, rng, note))
+        if options.previews:
+            panel = preview_panel(cache.get(ref)[0], depth0, conf0, rng)
+            write_preview(os.path.join(out_dir, "preview", f"{ref:08d}.png"), panel)
+        result.views.append(ViewRecord(ref, scene.view_name(ref), sources, dt, rng, note))
         progress.step(f"view {ref}")
-        # Images no later reference needs could be dropped here; scenes of
-        # hundreds of views keep at most one copy of each image in memory.
+        upcoming = {v for r in refs[i + 1:] for v in [r] + plan[r][0]}
+        cache.release(upcoming)
     return result
 
 
+def format_pairs(scene: Scene) -> str:
+    scores = scene.pair_scores or {}
+    lines = [str(len(scene.pairs))]
+    for ref in sorted(scene.pairs):
+        known = dict(scores.get(ref, []))
+        srcs = scene.pairs[ref]
+        lines.append(str(ref))
+        lines.append(" ".join([str(len(srcs))] + [f"{s} {known.get(s, 0.0):.6f}" for s in srcs]))
+    return "\n".join(lines) + "\n"
+
+
 def write_summary(path: str, model: DepthModel, scene: Scene, result: SceneResult, extra: dict | None = None) -> dict:
+    secs = [v.seconds for v in result.views]
     summary = {
         "model": {"path": model.path, **asdict(model.info)},
         "provider": model.provider,
-        "scene": {"root": scene.root, "format": scene.format, "views": len(scene.views)},
+        "scene": {"root": scene.root, "format": scene.format, "views": len(scene.views), "notes": scene.notes},
         "views": [asdict(v) for v in result.views],
         "skipped": {str(k): v for k, v in result.skipped.items()},
-        "seconds_per_view_median": float(np.median([v.seconds for v in result.views])) if result.views else None,
+        "seconds_per_view_median": float(np.median(secs)) if secs else None,
+        "seconds_network_total": float(np.sum(secs)),
         **(extra or {}),
     }
     write_bytes_atomic(path, (json.dumps(summary, indent=1) + "\n").encode())

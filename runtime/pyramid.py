@@ -1,28 +1,59 @@
-"""Per-level network inputs: resize by the pyramid factor, crop to multiples of 32."""
+"""Network-ready images: undistorted, capped, and at each pyramid level resized
+to multiples of 32 with K adjusted.
+
+Rule: level k of a W x H image is resized to (round(W / 2^k / 32) * 32,
+round(H / 2^k / 32) * 32), at least 32 each, with K's rows scaled by the exact
+per-axis ratios. Nothing is cropped or padded, so every level sees the whole
+field of view and a depth map's camera is always the image camera scaled by
+(map width / image width, map height / image height).
+"""
 from __future__ import annotations
 
 import cv2
 import numpy as np
 
 from .camera import Camera
+from .images import load_image
 from .model_io import SIZE_MULTIPLE
+from .scene import View
+
+
+def base_image(view: View, max_size: int | None = None) -> tuple[np.ndarray, Camera]:
+    """The view's image as the network's level 0 starts from, and its camera."""
+    img = load_image(view.image_path)
+    cam = view.camera
+    h, w = img.shape[:2]
+    if view.calib_size is not None and view.calib_size != (w, h):
+        cw, ch = view.calib_size
+        cam = cam.scaled(w / cw, h / ch)
+    if view.distortion is not None:
+        # Keep K: the undistorted image is the pinhole image of the same camera.
+        img = cv2.undistort(img, cam.K, np.asarray(view.distortion, dtype=np.float64))
+    if max_size and max(h, w) > max_size:
+        s = max_size / max(h, w)
+        nw, nh = max(1, int(round(w * s))), max(1, int(round(h * s)))
+        img = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA)
+        cam = cam.scaled(nw / w, nh / h)
+    return img, cam
+
+
+def level_size(width: int, height: int, level: int, factor: float = 2.0) -> tuple[int, int]:
+    s = factor**-level
+    tw = max(SIZE_MULTIPLE, int(round(width * s / SIZE_MULTIPLE)) * SIZE_MULTIPLE)
+    th = max(SIZE_MULTIPLE, int(round(height * s / SIZE_MULTIPLE)) * SIZE_MULTIPLE)
+    return tw, th
+
+
+def resize_to(image: np.ndarray, camera: Camera, width: int, height: int) -> tuple[np.ndarray, Camera]:
+    h, w = image.shape[:2]
+    if (w, h) == (width, height):
+        return image, camera
+    interp = cv2.INTER_AREA if width * height < w * h else cv2.INTER_LINEAR
+    out = cv2.resize(image, (width, height), interpolation=interp)
+    return np.ascontiguousarray(out), camera.scaled(width / w, height / h)
 
 
 def level_image(image: np.ndarray, camera: Camera, level: int, factor: float = 2.0) -> tuple[np.ndarray, Camera]:
-    """The image and camera of pyramid level ``level`` (0 = as given).
-
-    Level k is the image downsampled by ``factor**k`` (area filter, to avoid
-    aliasing), K scaled by the exact size ratio; then the right and bottom
-    edges are cropped to multiples of 32 (cropping there leaves K unchanged).
-    """
+    """The image and camera of pyramid level ``level`` (see module docstring)."""
     h, w = image.shape[:2]
-    if level > 0:
-        s = factor ** -level
-        nw, nh = max(1, int(round(w * s))), max(1, int(round(h * s)))
-        image = cv2.resize(image, (nw, nh), interpolation=cv2.INTER_AREA)
-        camera = camera.scaled(nw / w, nh / h)
-        h, w = nh, nw
-    ch, cw = (h // SIZE_MULTIPLE) * SIZE_MULTIPLE, (w // SIZE_MULTIPLE) * SIZE_MULTIPLE
-    if ch == 0 or cw == 0:
-        raise ValueError(f"level {level} image is {w}x{h}, smaller than {SIZE_MULTIPLE} pixels")
-    return np.ascontiguousarray(image[:ch, :cw]), camera
+    return resize_to(image, camera, *level_size(w, h, level, factor))
