@@ -45,7 +45,7 @@ class _Reader:
         self.pos = 0
 
     def take(self, fmt: str):
-        size = struct.calcsize(fmt)
+        size = struct.calcsize("<" + fmt)
         if self.pos + size > len(self.data):
             raise InputError(self.path, f"truncated COLMAP binary (needs {self.pos + size} bytes, has {len(self.data)})")
         vals = struct.unpack_from("<" + fmt, self.data, self.pos)
