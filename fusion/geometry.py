@@ -117,20 +117,24 @@ def check_consistency(
     n_src = len(sources)
     if n == 0 or n_src == 0:
         return counts, sums
-    fwd = np.concatenate([pixel_transform(ref_camera, cam) for cam, _ in sources])  # [3S,4]
-    back = np.stack([pixel_transform(cam, ref_camera) for cam, _ in sources])  # [S,3,4]
+    fwd = [pixel_transform(ref_camera, cam) for cam, _ in sources]
+    back = [pixel_transform(cam, ref_camera) for cam, _ in sources]
     tol_rel = np.float32(rel_depth)
     # sqrt(e) < reproj  <=>  e < reproj**2 (saves a pass over every pixel-source pair).
     tol_px2 = float(reproj) ** 2
-    block = max(1, min(n, BLOCK_ELEMENTS // n_src))
-    # Work arrays reused by every block; a view's last block uses their leading part.
-    ray = np.empty((4, block))
-    back_in = np.empty((n_src, 4, block))
+    B = max(1, min(n, BLOCK_ELEMENTS // n_src))
+    # Every work array is allocated once per call and reused by each block (fresh
+    # arrays cost page faults); a view's last block uses their leading part.
+    f64 = lambda *shape: np.empty(shape, np.float64)  # noqa: E731
+    f32 = lambda *shape: np.empty(shape, np.float32)  # noqa: E731
+    ray, h, q = f64(4, B), f64(n_src, 3, B), f64(n_src, 3, B)
+    back_in = f64(n_src, 4, B)
     back_in[:, 3] = 1.0
-    u32 = np.empty((n_src, block), np.float32)
-    v32 = np.empty((n_src, block), np.float32)
-    for lo in range(0, n, block):
-        hi = min(n, lo + block)
+    w, err, tmp = f64(n_src, B), f64(n_src, B), f64(n_src, B)
+    u32, v32, d_src, zr, rel = f32(n_src, B), f32(n_src, B), f32(n_src, B), f32(n_src, B), f32(n_src, B)
+    ok, ok2 = np.empty((n_src, B), bool), np.empty((n_src, B), bool)
+    for lo in range(0, n, B):
+        hi = min(n, lo + B)
         m = hi - lo
         xb = np.asarray(x[lo:hi], dtype=np.float64)
         yb = np.asarray(y[lo:hi], dtype=np.float64)
@@ -140,47 +144,53 @@ def check_consistency(
         np.multiply(xb, r[2], out=r[0])
         np.multiply(yb, r[2], out=r[1])
         r[3] = 1.0
-        # Into all S sources with one matrix product: h = d_src * [u, v, 1].
-        h = (fwd @ r).reshape(n_src, 3, m)
-        bi = back_in if m == block else np.ascontiguousarray(back_in[:, :, :m])
+        hm, qm, bi = h[:, :, :m], q[:, :, :m], back_in[:, :, :m]
+        wm, em, tm = w[:, :m], err[:, :m], tmp[:, :m]
+        um, vm, dm, zm, rm = u32[:, :m], v32[:, :m], d_src[:, :m], zr[:, :m], rel[:, :m]
+        okm, ok2m = ok[:, :m], ok2[:, :m]
+        # h = d_src * [u, v, 1]. One small product per source: a single big one
+        # wakes OpenBLAS's threads, whose spinning then slows everything else.
+        for s in range(n_src):
+            np.matmul(fwd[s], r, out=hm[s])
         u, v, ds = bi[:, 0], bi[:, 1], bi[:, 2]
         # One division and two products instead of two divisions (the costliest
         # step); the float32 coordinates remap sees are the same.
-        w = np.divide(1.0, h[:, 2])
-        np.multiply(h[:, 0], w, out=u)
-        np.multiply(h[:, 1], w, out=v)
-        uf, vf = u32[:, :m], v32[:, :m]
-        uf[...] = u
-        vf[...] = v
+        np.divide(1.0, hm[:, 2], out=wm)
+        np.multiply(hm[:, 0], wm, out=u)
+        np.multiply(hm[:, 1], wm, out=v)
+        um[...] = u
+        vm[...] = v
         for s, (_, src_depth) in enumerate(sources):
-            ds[s] = remap_flat(src_depth, uf[s], vf[s])
+            dm[s] = remap_flat(src_depth, um[s], vm[s])
+        ds[...] = dm
         # Back into the reference from [u ds, v ds, ds, 1]: q = d' * [x', y', 1].
         u *= ds
         v *= ds
-        q = np.matmul(back[:, :, :], bi)
-        z = q[:, 2]
-        w = np.divide(1.0, z, out=w)
-        xr = np.empty((n_src, m), np.float32)
-        yr = np.empty((n_src, m), np.float32)
-        np.multiply(q[:, 0], w, out=xr, casting="unsafe")
-        np.multiply(q[:, 1], w, out=yr, casting="unsafe")
-        zr = z.astype(np.float32)
-        err = np.subtract(xr, xb, dtype=np.float64)
-        err *= err
-        dy = np.subtract(yr, yb, dtype=np.float64)
-        dy *= dy
-        err += dy
-        ok = err < tol_px2
-        rel = zr - d32
-        np.abs(rel, out=rel)
-        rel /= d32
-        ok &= rel < tol_rel
-        counts[lo:hi] = ok.sum(axis=0, dtype=np.int32)
+        for s in range(n_src):
+            np.matmul(back[s], bi[s], out=qm[s])
+        z = qm[:, 2]
+        np.divide(1.0, z, out=wm)
+        # x', y' and d' rounded to float32 before the tests, as the reference does.
+        np.multiply(qm[:, 0], wm, out=um, casting="unsafe")
+        np.multiply(qm[:, 1], wm, out=vm, casting="unsafe")
+        zm[...] = z
+        np.subtract(um, xb, out=em)
+        em *= em
+        np.subtract(vm, yb, out=tm)
+        tm *= tm
+        em += tm
+        np.less(em, tol_px2, out=okm)
+        np.subtract(zm, d32, out=rm)
+        np.abs(rm, out=rm)
+        rm /= d32
+        np.less(rm, tol_rel, out=ok2m)
+        okm &= ok2m
+        counts[lo:hi] = okm.sum(axis=0, dtype=np.int32)
         if sums is not None:
             acc = sums[lo:hi]
             # Source by source, in order: the float32 sum is then the reference's exactly.
             for s in range(n_src):
-                acc += np.where(ok[s], zr[s], np.float32(0))
+                np.add(acc, zm[s], out=acc, where=okm[s])
     return counts, sums
 
 
@@ -191,5 +201,10 @@ def backproject(camera: Camera, x: np.ndarray, y: np.ndarray, depth: np.ndarray)
     e_inv = np.linalg.inv(E).astype(np.float64)
     d = np.asarray(depth, dtype=np.float64)
     pix = np.stack([np.asarray(x, np.float64) * d, np.asarray(y, np.float64) * d, d, np.ones_like(d)])
-    # Two steps (camera, then world), as the reference applies them.
-    return (e_inv @ (k_inv @ pix))[:3].T
+    out = np.empty((4, d.shape[0]))
+    # Two steps (camera, then world), as the reference applies them; in blocks that
+    # keep OpenBLAS single-threaded (see check_consistency).
+    step = 8192
+    for lo in range(0, d.shape[0], step):
+        out[:, lo : lo + step] = e_inv @ (k_inv @ pix[:, lo : lo + step])
+    return out[:3].T

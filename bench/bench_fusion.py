@@ -1,0 +1,150 @@
+"""Fusion speed and memory: ``fusion.fuse_depth_maps`` against the straightforward
+per-view implementation of the same rule (``fusion.naive``), on the same inputs.
+
+    nice python bench/bench_fusion.py            # DTU scale: 49 views, 400x296, 10 sources
+    nice python bench/bench_fusion.py --quick    # smoke run, a few seconds
+
+Inputs are synthetic but consistent: the analytic scene of ``fusion.testscene``
+ray-traced into every view, with 0.2% depth noise and 3% outlier pixels, and
+confidences in two settings -- "typical" (high on the object, mixed on the
+background) and "all confident" (every pixel passes the photometric test, the
+worst case for the fast path, which only checks photometrically valid pixels).
+
+Each implementation runs in its own process (so peak RSS is its own): timings are
+the best of ``--repeat`` runs, alternating the two to share the machine's load
+fairly. Both must produce the identical cloud; the bench fails otherwise.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps
+from pvamvs.fusion.naive import naive_fuse
+from pvamvs.fusion.testscene import make_scene, perturb
+
+
+def make_inputs(n_views: int, width: int, height: int, n_sources: int, all_confident: bool, seed: int = 0):
+    scene = make_scene(n_views, width, height, n_sources, spread_deg=25.0)
+    rng = np.random.default_rng(seed)
+    depths, confs = {}, {}
+    for v, gt in scene.depths.items():
+        depths[v] = perturb(gt, 0.002, 0.03, rng)
+        if all_confident:
+            confs[v] = np.ones_like(gt)
+            continue
+        # Object pixels (the sphere is nearer than 640) mostly confident, background
+        # mostly not, outliers random: about half the pixels pass conf > 0.9.
+        on_object = gt < 640
+        c = np.where(on_object, rng.uniform(0.85, 1.0, gt.shape), rng.uniform(0.3, 1.0, gt.shape))
+        c[depths[v] != depths[v]] = 0
+        confs[v] = c.astype(np.float32)
+    return scene, depths, confs
+
+
+def worker(args) -> None:
+    scene, depths, confs = make_inputs(args.views, args.width, args.height, args.sources, args.all_confident)
+    opt = FusionOptions(conf=0.9, min_views=3, reproj=1.0, rel_depth=0.01)
+
+    def run(pairs):
+        if args.worker == "naive":
+            return naive_fuse(scene.cameras, depths, confs, pairs, conf=0.9, min_views=3, reproj=1.0, rel_depth=0.01)[0]
+        return fuse_depth_maps(scene.cameras, depths, confs, None, pairs, opt)[0]
+
+    # Warm-up on one view: thread pools and first-call costs out of the timing.
+    first = next(iter(scene.pairs))
+    run({first: scene.pairs[first]})
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.perf_counter()
+    points = run(scene.pairs)
+    seconds = time.perf_counter() - t0
+    photo = float(np.mean([(c > np.float32(0.9)).mean() for c in confs.values()]))
+    np.save(args.points_out, points)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(json.dumps({"seconds": seconds, "rss_before_kib": rss_before, "peak_rss_kib": peak, "points": len(points), "photo": photo}))
+
+
+def run_worker(impl: str, args, setting: bool, out: str) -> dict:
+    cmd = [
+        sys.executable, os.path.abspath(__file__), "--worker", impl, "--points-out", out,
+        "--views", str(args.views), "--width", str(args.width), "--height", str(args.height),
+        "--sources", str(args.sources),
+    ]
+    if setting:
+        cmd.append("--all-confident")
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"{impl} worker failed:\n{proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--views", type=int, default=49)
+    p.add_argument("--width", type=int, default=400)
+    p.add_argument("--height", type=int, default=296)
+    p.add_argument("--sources", type=int, default=10)
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--quick", action="store_true", help="9 views of 160x120, 1 repeat")
+    p.add_argument("--worker", choices=["naive", "fast"], help=argparse.SUPPRESS)
+    p.add_argument("--points-out", help=argparse.SUPPRESS)
+    p.add_argument("--all-confident", action="store_true", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.worker:
+        worker(args)
+        return
+    if args.quick:
+        args.views, args.width, args.height, args.sources, args.repeat = 9, 160, 120, 4, 1
+    print(
+        f"fusion bench: {args.views} views, {args.width}x{args.height} maps, {args.sources} sources, "
+        f"conf 0.9 / 3 views / 1 px / 0.01; best of {args.repeat}, each run in its own process"
+    )
+    rows = []
+    failed = False
+    with tempfile.TemporaryDirectory() as tmp:
+        for setting, label in ((False, "typical"), (True, "all confident")):
+            runs = {"naive": [], "fast": []}
+            for _ in range(args.repeat):
+                for impl in ("naive", "fast"):
+                    runs[impl].append(run_worker(impl, args, setting, os.path.join(tmp, f"{impl}.npy")))
+            a, b = np.load(os.path.join(tmp, "naive.npy")), np.load(os.path.join(tmp, "fast.npy"))
+            same = a.shape == b.shape and np.array_equal(a, b)
+            failed |= not same
+            t_naive = min(r["seconds"] for r in runs["naive"])
+            t_fast = min(r["seconds"] for r in runs["fast"])
+            for impl, t in (("naive (per view, per source)", t_naive), ("fuse_depth_maps", t_fast)):
+                r = runs["naive" if impl.startswith("naive") else "fast"][0]
+                rows.append(
+                    (
+                        label,
+                        f"{r['photo'] * 100:.0f}%",
+                        impl,
+                        f"{t:.3f}",
+                        f"{t_naive / t:.1f}x",
+                        f"{max(x['peak_rss_kib'] for x in runs['naive' if impl.startswith('naive') else 'fast']) / 1024:.0f}",
+                        f"{r['rss_before_kib'] / 1024:.0f}",
+                        str(r["points"]),
+                        "yes" if same else "NO",
+                    )
+                )
+    head = ("confidences", "conf>0.9", "implementation", "seconds", "speedup", "peak RSS MiB", "RSS before MiB", "points", "identical")
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
+    print("| " + " | ".join(h.ljust(w) for h, w in zip(head, widths)) + " |")
+    print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    for r in rows:
+        print("| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |")
+    print("RSS before: the process with its inputs loaded, before fusing; peak RSS includes it.")
+    if failed:
+        raise SystemExit("the two implementations produced different clouds")
+
+
+if __name__ == "__main__":
+    main()
