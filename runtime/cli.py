@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict
 import os
 import sys
 import time
@@ -26,6 +27,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--provider", default="auto", choices=["auto", "cpu", "cuda", "openvino"], help="onnxruntime execution provider")
     p.add_argument("--threads", type=int, default=0, help="intra-op threads (0: onnxruntime's default)")
     p.add_argument("--no-fusion", action="store_true", help="write depth maps only, no point cloud")
+    f = p.add_argument_group("fusion (OUT/fused.ply)")
+    f.add_argument("--conf", type=float, default=0.9, help="photometric threshold: keep confidence > this (default 0.9)")
+    f.add_argument("--min-views", type=int, default=3, help="keep pixels consistent in >= this many sources (default 3)")
+    f.add_argument("--reproj", type=float, default=1.0, help="geometric check: reprojection error < this, pixels (default 1)")
+    f.add_argument("--rel-depth", type=float, default=0.01, help="geometric check: relative depth difference < this (default 0.01)")
+    f.add_argument("--max-sources", type=int, help="check at most this many listed sources per view (default all)")
+    f.add_argument("--mmp-low", type=float, default=0.5, help="MMP: replace level-k pixels with confidence < this (default 0.5)")
+    f.add_argument("--mmp-high", type=float, default=0.9, help="MMP: by level-k+1 pixels with confidence > this (default 0.9)")
     p.add_argument("--overwrite", action="store_true", help="replace outputs that already exist")
     add_debug_flag(p)
     return p
@@ -69,8 +78,25 @@ def run(args: argparse.Namespace) -> int:
     refs = scene.reference_ids()
     result = infer_scene(model, scene, out, options, Progress(len(refs)))
     extra = {}
+    fused = None
     if not args.no_fusion:
-        extra["fusion"] = "fusion is not available in this version; depth maps only"
+        from pvamvs.fusion.filter_fuse import FusionOptions
+        from pvamvs.fusion.mmp import MMPOptions
+
+        from .fuse_step import fuse_result
+
+        try:
+            fusion = FusionOptions(conf=args.conf, min_views=args.min_views, reproj=args.reproj, rel_depth=args.rel_depth, max_sources=args.max_sources)
+            mmp = MMPOptions(eps_low=args.mmp_low, eps_high=args.mmp_high, reproj=args.reproj, rel_depth=args.rel_depth, min_views=args.min_views, max_sources=args.max_sources)
+        except ValueError as e:
+            raise InputError(None, str(e)) from None
+        t1 = time.perf_counter()
+        fused = fuse_result(result, scene, os.path.join(out, "fused.ply"), fusion, mmp, args.max_size)
+        extra["fusion"] = {
+            "points": fused.points, "path": fused.path, "seconds": time.perf_counter() - t1,
+            "mmp_replaced_pixels": fused.mmp_replaced, "nonfinite_depths_dropped": fused.nonfinite_dropped,
+            "options": asdict(fusion), "views": fused.views,
+        }
     write_summary(os.path.join(out, "summary.json"), model, scene, result, extra)
     secs = [v.seconds for v in result.views]
     per = sum(secs) / len(secs) if secs else 0.0
@@ -79,6 +105,10 @@ def run(args: argparse.Namespace) -> int:
         f"{len(result.skipped)} skipped; wrote {out}/depth_est, confidence, cams, summary.json",
         file=sys.stderr,
     )
+    if fused is not None:
+        mmp = f", MMP replaced {fused.mmp_replaced} pixels" if fused.mmp_replaced is not None else ""
+        dropped = f", dropped {fused.nonfinite_dropped} non-finite depths" if fused.nonfinite_dropped else ""
+        print(f"pva-infer: fused {fused.points} points into {fused.path}{mmp}{dropped}", file=sys.stderr)
     for v in result.views:
         if v.note:
             print(f"pva-infer: view {v.ref}: {v.note}", file=sys.stderr)

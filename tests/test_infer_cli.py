@@ -87,3 +87,18 @@ def test_not_an_onnx_model_is_one_line(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith(f"pva-infer: error: {bad}: not a loadable ONNX model")
     assert proc.stderr.strip().count("\n") == 0
+
+
+def test_default_run_fuses_a_cloud_trimesh_opens(exported, tmp_path):
+    import trimesh
+
+    _, onnx_path = exported
+    scene_dir = write_scene(tmp_path / "scene")
+    out = tmp_path / "out"
+    proc = run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(out), "--conf", "0", "--min-views", "0")
+    summary = json.loads((out / "summary.json").read_text())
+    n = summary["fusion"]["points"]
+    assert f"fused {n} points" in proc.stderr
+    cloud = trimesh.load(out / "fused.ply")
+    assert len(cloud.vertices) == n and n > 0
+    assert (out / "preview" / "00000000.png").exists()
