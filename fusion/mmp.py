@@ -22,10 +22,14 @@ a level-k pixel is replaced by its level-(k+1) pixel when
   pixels, consistent with >= ``min_views`` sources), as PVA-MVSNet's MMP uses the
   coarse level's own filter mask.
 
-Depth and confidence are both replaced. Upsampling is nearest (each level-k pixel
-takes the level-(k+1) pixel it falls in): interpolating would invent depths across
-depth edges that the check never saw. The returned level 0 is what fusion uses.
-Inputs are not modified.
+Depth and confidence are both replaced. Upsampling is edge-aware bilinear (in the
+pixel-index convention of ``Camera.scaled``): a level-k pixel is filled only when
+the level-(k+1) pixels around it (those with non-zero bilinear weight) all passed
+and their depths differ by at most ``edge_rel`` (0.05: a slope of a few pixels'
+worth, not a depth edge). At a depth edge the pixel's own surface is unknown, so it
+stays a hole: copying the nearest coarse depth there put points on the wrong
+surface (34% depth errors in the synthetic test). The returned level 0 is
+what fusion uses. Inputs are not modified.
 """
 from __future__ import annotations
 
@@ -36,7 +40,6 @@ import numpy as np
 
 from ..runtime.camera import Camera
 from .geometry import check_consistency, prepare_depth
-from .resample import nearest_index
 
 
 @dataclass(frozen=True)
@@ -47,8 +50,11 @@ class MMPOptions:
     rel_depth: float = 0.01
     min_views: int = 3
     max_sources: int | None = None
+    edge_rel: float = 0.05
 
     def __post_init__(self) -> None:
+        if not self.edge_rel > 0:
+            raise ValueError(f"edge_rel must be > 0, got {self.edge_rel}")
         if not (np.isfinite(self.eps_low) and np.isfinite(self.eps_high)):
             raise ValueError(f"eps_low/eps_high must be numbers, got {self.eps_low}, {self.eps_high}")
         if not self.reproj > 0 or not self.rel_depth > 0:
@@ -57,6 +63,58 @@ class MMPOptions:
             raise ValueError(f"min_views must be >= 0, got {self.min_views}")
         if self.max_sources is not None and self.max_sources < 1:
             raise ValueError(f"max_sources must be >= 1, got {self.max_sources}")
+
+
+class _Upsampling:
+    """Where the pixels of a level-k map fall in the level-(k+1) map.
+
+    Level-k pixel (X, Y) is point (X * wc / wf, Y * hc / hf) of the coarse map (the
+    pixel-index convention of ``Camera.scaled``): its 2x2 coarse neighbours and their
+    bilinear weights.
+    """
+
+    def __init__(self, fine: tuple[int, int], coarse: tuple[int, int]):
+        self.hc, self.wc = coarse
+
+        def axis(n_f: int, n_c: int):
+            pos = np.arange(n_f, dtype=np.float64) * n_c / n_f
+            lo = np.minimum(np.floor(pos).astype(np.int64), n_c - 1)
+            hi = np.minimum(lo + 1, n_c - 1)
+            return lo, hi, pos - lo
+
+        self.y0, self.y1, self.ty = axis(fine[0], coarse[0])
+        self.x0, self.x1, self.tx = axis(fine[1], coarse[1])
+
+    def neighbourhood(self, fy: np.ndarray, fx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flat coarse indices [4, N] of the bilinear neighbours and their weights [4, N]."""
+        y0, y1, x0, x1 = self.y0[fy], self.y1[fy], self.x0[fx], self.x1[fx]
+        ty, tx = self.ty[fy], self.tx[fx]
+        w = self.wc
+        idx = np.stack([y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1])
+        wts = np.stack([(1 - ty) * (1 - tx), (1 - ty) * tx, ty * (1 - tx), ty * tx])
+        return idx, wts
+
+    @staticmethod
+    def fill(idx, wts, accepted, cd, cc, edge_rel):
+        """Values for level-k pixels from their accepted coarse neighbours.
+
+        A pixel is filled only when every neighbour that carries weight was accepted
+        and their depths differ by at most ``edge_rel`` (relative; more is taken for a
+        depth edge); the value is then bilinear. At a depth edge the pixel's own surface is unknown -- any
+        coarse value might belong to the other side -- so it is left alone.
+        Returns (depths, confs, taken mask).
+        """
+        used = wts > 0
+        d4 = cd.ravel()[idx]
+        c4 = cc.ravel()[idx]
+        ok = (accepted[idx] | ~used).all(axis=0)
+        with np.errstate(invalid="ignore"):
+            hi = np.where(used, d4, -np.inf).max(axis=0)
+            lo = np.where(used, d4, np.inf).min(axis=0)
+            take = ok & (hi - lo <= edge_rel * lo)
+        d = (wts * np.where(used, d4, 0)).sum(axis=0)
+        c = (wts * np.where(used, c4, 0)).sum(axis=0)
+        return d[take].astype(np.float32), c[take].astype(np.float32), take
 
 
 @dataclass
@@ -115,17 +173,19 @@ def mmp_aggregate(
                 continue
             fd, fc = fine_d[ref], fine_c[ref]
             cd, cc = cur_d[ref], cur_c[ref]
-            iy = nearest_index(fd.shape[0], cd.shape[0])
-            ix = nearest_index(fd.shape[1], cd.shape[1])
+            grid = _Upsampling(fd.shape, cd.shape)
             # NaN confidence or depth at level k is a hole too: "not >= eps_low".
             low = ~(fc >= eps_low) | ~np.isfinite(fd)
             good = (cc > eps_high) & np.isfinite(cd) & (cd > 0)
-            need = low & good[iy[:, None], ix[None, :]]
-            n_need = int(need.sum())
+            # Candidates: holes whose every weighted coarse neighbour is confident.
+            gy, gx = np.nonzero(low)
+            idx, wts = grid.neighbourhood(gy, gx)
+            cand = (good.ravel()[idx] | (wts == 0)).all(axis=0)
+            fy, fx, idx, wts = gy[cand], gx[cand], idx[:, cand], wts[:, cand]
+            n_need = int(cand.sum())
             replaced = 0
             if n_need:
-                fy, fx = np.nonzero(need)
-                flat = np.unique(iy[fy] * cd.shape[1] + ix[fx])
+                flat = np.unique(idx[wts > 0])
                 cy, cx = np.divmod(flat, cd.shape[1])
                 srcs = [s for s in listed if s != ref]
                 if opt.max_sources is not None:
@@ -144,13 +204,11 @@ def mmp_aggregate(
                     opt.rel_depth,
                     want_sum=False,
                 )
-                ok_coarse = np.zeros(cd.size, bool)
-                ok_coarse[flat[counts >= opt.min_views]] = True
-                take = ok_coarse.reshape(cd.shape)[iy[fy], ix[fx]]
-                ty, tx = fy[take], fx[take]
-                sy, sx = iy[ty], ix[tx]
-                fd[ty, tx] = cd[sy, sx]
-                fc[ty, tx] = cc[sy, sx]
+                accepted = np.zeros(cd.size, bool)
+                accepted[flat[counts >= opt.min_views]] = True
+                depth_new, conf_new, take = grid.fill(idx, wts, accepted, cd, cc, opt.edge_rel)
+                fd[fy[take], fx[take]] = depth_new
+                fc[fy[take], fx[take]] = conf_new
                 replaced = int(take.sum())
             stats.append(MMPViewStats(level=k, view=ref, candidates=n_need, replaced=replaced))
         cur_d, cur_c = fine_d, fine_c
