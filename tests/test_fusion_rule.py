@@ -1,0 +1,204 @@
+"""The filtering + fusion rule on analytic scenes (fusion.testscene): the vectorised
+implementation against the straightforward one, the geometric test's thresholds,
+non-finite depths, options, colours."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pvamvs.fusion.colors import sample_colors
+from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps, map_camera
+from pvamvs.fusion.geometry import backproject, check_consistency, prepare_depth
+from pvamvs.fusion.naive import naive_fuse
+from pvamvs.fusion.testscene import make_scene, perturb
+from pvamvs.fusion.voxel import voxel_downsample
+from pvamvs.runtime.camera import Camera
+
+
+@pytest.fixture(scope="module")
+def noisy():
+    scene = make_scene(9, 80, 60, 5, spread_deg=12)
+    rng = np.random.default_rng(3)
+    depths = {v: perturb(d, 0.002, 0.05, rng) for v, d in scene.depths.items()}
+    confs = {v: rng.uniform(0.6, 1.0, d.shape).astype(np.float32) for v, d in depths.items()}
+    return scene, depths, confs
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"conf": 0.7, "min_views": 2},
+        {"reproj": 0.5, "rel_depth": 0.003, "max_sources": 3},
+        {"min_views": 5, "conf": 0.0},
+    ],
+)
+def test_same_cloud_as_the_straightforward_implementation(noisy, kw):
+    scene, depths, confs = noisy
+    opt = FusionOptions(keep_masks=True, **kw)
+    pts, rgb, stats = fuse_depth_maps(scene.cameras, depths, confs, None, scene.pairs, opt)
+    ref_pts, finals = naive_fuse(scene.cameras, depths, confs, scene.pairs, **{**{"conf": 0.9}, **kw})
+    assert len(pts) > 1000
+    assert pts.dtype == np.float32 and rgb.dtype == np.uint8 and rgb.shape == pts.shape
+    # Bit for bit: the same float32 rounding, sums in the same order.
+    assert np.array_equal(pts, ref_pts)
+    for s in stats:
+        assert np.array_equal(s.masks["final"], finals[s.view])
+        assert s.points == int(finals[s.view].sum())
+
+
+def test_exact_depths_fuse_onto_the_surface():
+    scene = make_scene(9, 80, 60, 5, spread_deg=8)
+    ones = {v: np.ones_like(d) for v, d in scene.depths.items()}
+    pts, _, stats = fuse_depth_maps(scene.cameras, scene.depths, ones, None, scene.pairs)
+    dist = scene.distance(pts)
+    # ~3/4 of all pixels survive; the rest are silhouettes, occlusions, image borders.
+    assert 0.7 < len(pts) / sum(s.pixels for s in stats) < 0.85
+    # Bilinear samples of a curved depth map: sub-0.1-unit errors at depth ~600, the
+    # tail at grazing silhouettes (the 1% relative test lets up to ~6 units through).
+    assert np.median(dist) < 0.01 and np.percentile(dist, 99) < 0.6 and dist.max() < 3
+
+
+def test_relative_depth_threshold():
+    scene = make_scene(9, 80, 60, 5, spread_deg=8)
+    ref = 4
+    cam, d = scene.cameras[ref], scene.depths[ref]
+    ys, xs = np.nonzero(d > 0)
+    src = scene.pairs[ref][0]
+    # Pushing the source's depths out by 0.4% (reprojection error stays < 1 px here)
+    # or 2% moves the reprojected depths by about that much.
+    counts = {}
+    for scale, rel in [(1.0, 0.01), (1.004, 0.01), (1.02, 0.01), (1.02, 0.03)]:
+        srcs = [(scene.cameras[src], prepare_depth(scene.depths[src] * scale))]
+        c, _ = check_consistency(cam, xs, ys, d[ys, xs], srcs, 50.0, rel)
+        counts[scale, rel] = c.mean()
+    assert counts[1.0, 0.01] > 0.8
+    assert counts[1.004, 0.01] > 0.8 * counts[1.0, 0.01]
+    assert counts[1.02, 0.01] < 0.02
+    assert counts[1.02, 0.03] > 0.8 * counts[1.0, 0.01]
+
+
+def test_reprojection_threshold():
+    scene = make_scene(9, 80, 60, 5, spread_deg=8)
+    ref = 4
+    cam, d = scene.cameras[ref], scene.depths[ref]
+    ys, xs = np.nonzero(d > 0)
+    src = scene.pairs[ref][0]
+    # Source depths 10% too far (relative test switched off with rel_depth=1): with
+    # this ~84-unit baseline the round trip misses by 1-2 px.
+    far = [(scene.cameras[src], prepare_depth(scene.depths[src] * 1.1))]
+    exact = [(scene.cameras[src], prepare_depth(scene.depths[src]))]
+    frac = {
+        (name, px): check_consistency(cam, xs, ys, d[ys, xs], srcs, px, 1.0)[0].mean()
+        for name, srcs in (("exact", exact), ("far", far))
+        for px in (1.0, 2.0, 5.0)
+    }
+    assert frac["exact", 1.0] > 0.8
+    assert frac["far", 1.0] < 0.05 < 0.3 < frac["far", 2.0] < 0.8 < frac["far", 5.0]
+
+
+def test_consistency_sum_is_the_reprojected_depths():
+    scene = make_scene(9, 80, 60, 5, spread_deg=8)
+    ref = 4
+    cam, d = scene.cameras[ref], scene.depths[ref]
+    ys, xs = np.nonzero(d > 0)
+    srcs = [(scene.cameras[s], prepare_depth(scene.depths[s])) for s in scene.pairs[ref]]
+    counts, sums = check_consistency(cam, xs, ys, d[ys, xs], srcs, 1.0, 0.01)
+    assert counts.max() == len(srcs)
+    full = counts == len(srcs)
+    # Exact depths: the mean reprojected depth is the pixel's own depth to ~1e-4.
+    rel = np.abs(sums[full] / counts[full] / d[ys, xs][full] - 1)
+    assert np.median(rel) < 1e-4 and rel.max() < 0.01
+    assert np.all(sums[counts == 0] == 0)
+
+
+def test_non_finite_depths_are_dropped_and_counted(noisy):
+    scene, depths, confs = noisy
+    bad = {v: d.copy() for v, d in depths.items()}
+    bad[0][5:10, 5:15] = np.nan
+    bad[0][20, :] = np.inf
+    bad[4][30:40, 30:40] = -np.inf
+    confs_bad = {v: c.copy() for v, c in confs.items()}
+    confs_bad[1][0, :10] = np.nan
+    pts, _, stats = fuse_depth_maps(scene.cameras, bad, confs_bad, None, scene.pairs, FusionOptions(keep_masks=True))
+    assert np.isfinite(pts).all()
+    by_view = {s.view: s for s in stats}
+    assert by_view[0].nonfinite_depth == 50 + 80
+    assert by_view[4].nonfinite_depth == 100
+    assert by_view[1].nonfinite_conf == 10
+    assert by_view[2].nonfinite_depth == 0
+    assert not by_view[0].masks["final"][5:10, 5:15].any() and not by_view[0].masks["final"][20].any()
+    # A NaN region in a source only costs votes: no view gains points from it.
+    clean = {s.view: s.points for s in fuse_depth_maps(scene.cameras, depths, confs, None, scene.pairs)[2]}
+    for v, s in by_view.items():
+        assert s.points <= clean[v]
+    assert sum(s.points for s in stats) < sum(clean.values())
+
+
+def test_missing_sources_are_reported(noisy):
+    scene, depths, confs = noisy
+    pairs = {0: [1, 2, 99, 3], 1: [0, 2, 3]}
+    _, _, stats = fuse_depth_maps(scene.cameras, depths, confs, None, pairs)
+    assert stats[0].sources == [1, 2, 3] and stats[0].missing_sources == [99]
+    assert stats[1].missing_sources == []
+    assert [s.view for s in stats] == [0, 1]
+
+
+def test_upsample_and_voxel(noisy):
+    scene = make_scene(9, 80, 60, 5, spread_deg=8)
+    ones = {v: np.ones_like(d) for v, d in scene.depths.items()}
+    base, _, _ = fuse_depth_maps(scene.cameras, scene.depths, ones, None, scene.pairs)
+    # Twice the map size: four times the pixels (less at silhouettes), on the surface.
+    up, _, _ = fuse_depth_maps(scene.cameras, scene.depths, ones, None, scene.pairs, FusionOptions(upsample=2))
+    assert 3.5 < len(up) / len(base) < 4.2
+    assert np.percentile(scene.distance(up), 99) < 2 * np.percentile(scene.distance(base), 99)
+    scene, depths, confs = noisy
+    base, _, _ = fuse_depth_maps(scene.cameras, depths, confs, None, scene.pairs)
+    vox, vcol, _ = fuse_depth_maps(scene.cameras, depths, confs, None, scene.pairs, FusionOptions(voxel=10.0))
+    assert 0 < len(vox) < len(base) / 4
+    assert len(np.unique(np.floor(vox / 10.0), axis=0)) == len(vox) and vcol.shape == vox.shape
+
+
+def test_voxel_downsample_means():
+    pts = np.array([[0.1, 0.1, 0.1], [0.3, 0.3, 0.3], [1.5, 0.2, 0.2]], np.float32)
+    rgb = np.array([[0, 0, 0], [100, 50, 10], [7, 7, 7]], np.uint8)
+    p, c = voxel_downsample(pts, rgb, 1.0)
+    assert np.allclose(p, [[0.2, 0.2, 0.2], [1.5, 0.2, 0.2]]) and c.tolist() == [[50, 25, 5], [7, 7, 7]]
+    with pytest.raises(ValueError):
+        voxel_downsample(pts, rgb, 0.0)
+
+
+def test_colours_come_from_the_true_image_location():
+    h, w = 12, 16
+    img = np.zeros((4 * h, 4 * w, 3), np.uint8)
+    yy, xx = np.mgrid[0 : 4 * h, 0 : 4 * w]
+    img[..., 0], img[..., 1], img[..., 2] = xx, yy, (xx + yy) % 256
+    x = np.array([0, 3, 15]), np.array([0, 7, 11])
+    rgb = sample_colors(img, x[0], x[1], (h, w))
+    assert rgb.tolist() == [[0, 0, 0], [12, 28, 40], [60, 44, 104]]
+    # float images in [0, 1] give the same bytes
+    assert np.array_equal(sample_colors(img.astype(np.float32) / 255, x[0], x[1], (h, w)), rgb)
+
+
+def test_colours_in_the_cloud(noisy):
+    scene, depths, confs = noisy
+    images = {v: np.full((240, 320, 3), v * 20, np.uint8) for v in depths}
+    pts, rgb, stats = fuse_depth_maps(scene.cameras, depths, confs, lambda v: images[v], scene.pairs)
+    start = 0
+    for s in stats:
+        assert np.all(rgb[start : start + s.points] == s.view * 20)
+        start += s.points
+
+
+def test_map_camera_and_backproject():
+    cam = Camera(np.array([[800.0, 0, 320], [0, 800, 240], [0, 0, 1]]), np.eye(4))
+    m = map_camera(cam, (640, 480), (120, 160))
+    assert np.allclose(m.K, [[200, 0, 80], [0, 200, 60], [0, 0, 1]])
+    p = backproject(m, np.array([80.0, 180.0]), np.array([60.0, 60.0]), np.array([2.0, 4.0]))
+    assert np.allclose(p, [[0, 0, 2], [2, 0, 4]], atol=1e-6)  # float32 camera factors
+
+
+def test_options_are_validated():
+    for bad in ({"reproj": 0}, {"rel_depth": -1}, {"min_views": -1}, {"upsample": 0}, {"voxel": 0.0}, {"max_sources": 0}):
+        with pytest.raises(ValueError):
+            FusionOptions(**bad)
