@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 
 import numpy as np
-import trimesh
 
 from ..runtime.atomic import atomic_path
 from ..runtime.errors import InputError
@@ -25,6 +24,8 @@ def write_ply(
     colors: np.ndarray | None = None,
     normals: np.ndarray | None = None,
 ) -> None:
+    import trimesh  # here, not at the top: importing it takes ~1 s
+
     pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
     attrs = {}
     if colors is not None:
@@ -50,6 +51,8 @@ def write_ply(
 
 
 def read_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray | None]:
+    import trimesh
+
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise InputError(path, "no such PLY file")
