@@ -102,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
     per = sum(secs) / len(secs) if secs else 0.0
     print(
         f"pva-infer: {len(result.views)} views in {time.perf_counter() - t0:.1f} s ({per:.2f} s/view), "
-        f"{len(result.skipped)} skipped; wrote {out}/depth_est, confidence, cams, summary.json",
+        f"{len(result.resumed)} resumed from an earlier run, {len(result.skipped)} skipped; "
+        f"wrote {out}/depth_est, confidence, cams, preview, summary.json",
         file=sys.stderr,
     )
     if fused is not None:

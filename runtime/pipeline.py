@@ -27,10 +27,12 @@ from .camera import Camera
 from .errors import InputError
 from .hypotheses import depth_hypotheses
 from .onnx_model import DepthModel
-from .pfm import write_pfm
+from .mvsnet_format import read_cam_file
+from .pfm import read_pfm, write_pfm
 from .preview import preview_panel, write_preview
 from .progress import Progress
 from .pyramid import base_image, level_image, resize_to
+from .resume import MARKER, file_sha256, is_complete, is_pva_output, mark_complete, remove_partials, view_key
 from .scene import Scene
 
 
@@ -59,6 +61,7 @@ class SceneResult:
     out_dir: str
     views: list[ViewRecord] = field(default_factory=list)
     skipped: dict[int, str] = field(default_factory=dict)
+    resumed: list[int] = field(default_factory=list)  # views a previous identical run completed
     # level -> ref -> (depth, confidence, camera at the map's resolution)
     maps: dict[int, dict[int, tuple[np.ndarray, np.ndarray, Camera]]] = field(default_factory=dict)
 
@@ -82,16 +85,28 @@ def map_folders(out_dir: str, level: int, levels: int) -> list[str]:
     return folders
 
 
-def _outputs_of(out_dir: str, ref: int, levels: int) -> list[str]:
-    return [
-        os.path.join(folder, sub, f"{ref:08d}.pfm")
-        for k in range(levels)
-        for folder in map_folders(out_dir, k, levels)
-        for sub in ("depth_est", "confidence")
+def outputs_of(out_dir: str, ref: int, options: "InferOptions") -> list[str]:
+    files = [
+        os.path.join(folder, sub, name)
+        for k in range(options.levels)
+        for folder in map_folders(out_dir, k, options.levels)
+        for sub, name in (("depth_est", f"{ref:08d}.pfm"), ("confidence", f"{ref:08d}.pfm"), ("cams", f"{ref:08d}_cam.txt"))
     ]
+    if options.previews:
+        files.append(os.path.join(out_dir, "preview", f"{ref:08d}.png"))
+    return files
 
 
-def prepare_output(out_dir: str, refs: list[int], options: InferOptions) -> None:
+def prepare_output(out_dir: str, keys: dict[int, str], options: InferOptions) -> set[int]:
+    """Create the folders; return the views a previous identical run completed.
+
+    Refuses (without --overwrite) a non-empty folder pva-infer did not make, and
+    outputs that a run with another model or other parameters made.
+    """
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise InputError(out_dir, "output path exists and is not a folder")
+    if os.path.isdir(out_dir) and os.listdir(out_dir) and not is_pva_output(out_dir) and not options.overwrite:
+        raise InputError(out_dir, "output folder is not empty and was not made by pva-infer; pass --overwrite to write into it")
     subs = ["depth_est", "confidence", "cams"]
     try:
         for k in range(options.levels):
@@ -100,14 +115,34 @@ def prepare_output(out_dir: str, refs: list[int], options: InferOptions) -> None
                     os.makedirs(os.path.join(folder, sub), exist_ok=True)
         if options.previews:
             os.makedirs(os.path.join(out_dir, "preview"), exist_ok=True)
+        os.makedirs(os.path.join(out_dir, MARKER, "views"), exist_ok=True)
     except OSError as e:
-        raise InputError(out_dir, f"cannot create output folder ({e.strerror})") from None
+        raise InputError(out_dir, f"cannot create output folder ({e.strerror or e})") from None
     if not os.access(out_dir, os.W_OK):
         raise InputError(out_dir, "output folder is not writable")
+    remove_partials(out_dir)
+    done = set() if options.overwrite else {r for r, key in keys.items() if is_complete(out_dir, r, key)}
     if not options.overwrite:
-        existing = [p for r in refs for p in _outputs_of(out_dir, r, options.levels) if os.path.exists(p)]
-        if existing:
-            raise InputError(existing[0], f"output exists ({len(existing)} files); pass --overwrite to replace them")
+        clash = [p for r in keys if r not in done for p in outputs_of(out_dir, r, options) if os.path.exists(p)]
+        if clash:
+            raise InputError(
+                clash[0],
+                f"output exists ({len(clash)} files) from a run with another model or other parameters; pass --overwrite to replace them",
+            )
+    return done
+
+
+def load_done_view(out_dir: str, ref: int, levels: int) -> dict[int, tuple[np.ndarray, np.ndarray, Camera]]:
+    """The maps of a view a previous run completed, as infer_scene returns them."""
+    out = {}
+    for k in range(levels):
+        folder = map_folders(out_dir, k, levels)[0]
+        out[k] = (
+            read_pfm(os.path.join(folder, "depth_est", f"{ref:08d}.pfm")),
+            read_pfm(os.path.join(folder, "confidence", f"{ref:08d}.pfm")),
+            read_cam_file(os.path.join(folder, "cams", f"{ref:08d}_cam.txt")),
+        )
+    return out
 
 
 class ImageCache:
@@ -165,17 +200,34 @@ def infer_scene(
     sampling = options.depth_sampling or model.info.depth_sampling
     num_src = model.views - 1
     refs = scene.reference_ids()
-    prepare_output(out_dir, refs, options)
+    plan = {ref: select_sources(scene.pairs[ref], num_src) for ref in refs}
+    most = max((len(scene.pairs[r]) for r in refs), default=0)
+    if most < num_src:
+        raise InputError(
+            model.path, f"the model takes N={model.views} views but no view of the scene has more than {most} sources"
+        )
+    settings = {
+        "levels": options.levels, "sampling": sampling, "interval_scale": options.interval_scale,
+        "max_size": options.max_size, "previews": options.previews, "format": model.info.format,
+    }
+    model_sha = file_sha256(model.path)
+    keys = {ref: view_key(model_sha, settings, scene, [ref] + plan[ref][0]) for ref in refs if plan[ref][0]}
+    done = prepare_output(out_dir, keys, options)
     write_bytes_atomic(os.path.join(out_dir, "pair.txt"), format_pairs(scene).encode())
     result = SceneResult(out_dir)
+    result.resumed = sorted(done)
     cache = ImageCache(scene, options.max_size)
     progress = progress or Progress(len(refs), enabled=False)
-    plan = {ref: select_sources(scene.pairs[ref], num_src) for ref in refs}
     for i, ref in enumerate(refs):
         sources, note = plan[ref]
         if not sources:
             result.skipped[ref] = note
             progress.step(f"view {ref} skipped")
+            continue
+        if ref in done:
+            for k, maps in load_done_view(out_dir, ref, options.levels).items():
+                result.maps.setdefault(k, {})[ref] = maps
+            progress.step(f"view {ref} done before")
             continue
         t0 = time.perf_counter()
         for k in range(options.levels):
@@ -192,6 +244,7 @@ def infer_scene(
         if options.previews:
             panel = preview_panel(cache.get(ref)[0], depth0, conf0, rng)
             write_preview(os.path.join(out_dir, "preview", f"{ref:08d}.png"), panel)
+        mark_complete(out_dir, ref, keys[ref], outputs_of(out_dir, ref, options))
         result.views.append(ViewRecord(ref, scene.view_name(ref), sources, dt, rng, note))
         progress.step(f"view {ref}")
         upcoming = {v for r in refs[i + 1:] for v in [r] + plan[r][0]}
@@ -218,6 +271,7 @@ def write_summary(path: str, model: DepthModel, scene: Scene, result: SceneResul
         "scene": {"root": scene.root, "format": scene.format, "views": len(scene.views), "notes": scene.notes},
         "views": [asdict(v) for v in result.views],
         "skipped": {str(k): v for k, v in result.skipped.items()},
+        "resumed": result.resumed,
         "seconds_per_view_median": float(np.median(secs)) if secs else None,
         "seconds_network_total": float(np.sum(secs)),
         **(extra or {}),

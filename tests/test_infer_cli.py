@@ -67,16 +67,31 @@ def test_pyramid_levels_are_written(exported, tmp_path):
     assert np.array_equal(read_pfm(out / "levels" / "0" / "depth_est" / "00000003.pfm"), read_pfm(out / "depth_est" / "00000003.pfm"))
 
 
-def test_existing_outputs_are_not_overwritten(exported, tmp_path):
+def test_rerun_resumes_and_other_outputs_are_not_overwritten(exported, tmp_path):
     _, onnx_path = exported
     scene_dir = write_scene(tmp_path / "scene")
     out = tmp_path / "out"
-    run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(out), "--no-fusion")
-    before = (out / "depth_est" / "00000000.pfm").read_bytes()
-    again = run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(out), "--no-fusion", check=False)
-    assert again.returncode == 2 and "--overwrite" in again.stderr and "Traceback" not in again.stderr
-    assert (out / "depth_est" / "00000000.pfm").read_bytes() == before
-    run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(out), "--no-fusion", "--overwrite")
+    base = ["pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(out), "--no-fusion"]
+    run_cmd(*base)
+    target = out / "depth_est" / "00000000.pfm"
+    before, mtime = target.read_bytes(), target.stat().st_mtime_ns
+    again = run_cmd(*base)
+    assert "4 resumed" in again.stderr
+    assert json.loads((out / "summary.json").read_text())["resumed"] == [0, 1, 2, 3]
+    assert target.stat().st_mtime_ns == mtime and target.read_bytes() == before
+    # other parameters: the outputs are someone else's now
+    other = run_cmd(*base, "--interval-scale", "2", check=False)
+    assert other.returncode == 2 and "another model or other parameters" in other.stderr and "--overwrite" in other.stderr
+    assert "Traceback" not in other.stderr and target.read_bytes() == before
+    run_cmd(*base, "--interval-scale", "2", "--overwrite")
+    assert target.read_bytes() != before
+    # a folder the user made is not written into
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("my work")
+    proc = run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(mine), check=False)
+    assert proc.returncode == 2 and "not made by pva-infer" in proc.stderr
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
 
 
 def test_not_an_onnx_model_is_one_line(tmp_path):

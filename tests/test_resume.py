@@ -1,0 +1,65 @@
+"""Kill pva-infer mid-run (SIGINT, SIGKILL), run it again: it resumes and ends
+with the same outputs as an uninterrupted run."""
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+import torch
+
+from pvamvs.models import ModelConfig, build_model
+from pvamvs.models.checkpoint import save_checkpoint
+
+from conftest import run_cmd
+from scene_factory import write_scene
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    d = tmp_path_factory.mktemp("resume")
+    torch.manual_seed(0)
+    net = build_model(ModelConfig(arch="vamvsnet", views=3, depths=(32,), cost_sign=-1))
+    save_checkpoint(d / "m.ckpt", net, epoch=0)
+    run_cmd("pva-export", str(d / "m.ckpt"))
+    scene = write_scene(d / "scene", n_views=8, size=(256, 192), depth=(1.0, 0.025, 32))
+    ref = d / "ref"
+    run_cmd(*cmd(d / "m.onnx", scene, ref))
+    return d / "m.onnx", scene, ref
+
+
+def cmd(model, scene, out):
+    return ["pva-infer", "--onnx", str(model), str(scene), "-o", str(out), "--threads", "1", "--conf", "0.2", "--min-views", "1"]
+
+
+def outputs(folder):
+    files = {}
+    for sub in ("depth_est", "confidence", "cams", "preview"):
+        for p in sorted((folder / sub).iterdir()):
+            files[f"{sub}/{p.name}"] = p.read_bytes()
+    return files
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupted_run_resumes_to_the_same_result(setup, tmp_path, sig):
+    model, scene, ref = setup
+    out = tmp_path / "out"
+    proc = subprocess.Popen(cmd(model, scene, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    records = out / ".pva" / "views"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (records.is_dir() and len(os.listdir(records)) >= 2):
+        time.sleep(0.02)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    done_before = len(os.listdir(records))
+    assert 2 <= done_before < 8, "the run was not interrupted mid-way; make the scene slower"
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    else:
+        assert proc.returncode == -signal.SIGKILL
+    again = run_cmd(*cmd(model, scene, out))
+    assert f"{done_before} resumed" in again.stderr or f"{done_before - 1} resumed" in again.stderr
+    assert outputs(out) == outputs(ref)
+    assert (out / "fused.ply").read_bytes() == (ref / "fused.ply").read_bytes()
+    leftovers = [p for p in out.rglob(".*.part*")]
+    assert not leftovers
