@@ -11,8 +11,12 @@ background) and "all confident" (every pixel passes the photometric test, the
 worst case for the fast path, which only checks photometrically valid pixels).
 
 Each implementation runs in its own process (so peak RSS is its own): timings are
-the best of ``--repeat`` runs, alternating the two to share the machine's load
-fairly. Both must produce the identical cloud; the bench fails otherwise.
+the best of ``--repeat`` runs, alternating the implementations to share the
+machine's load fairly. All must produce the identical cloud; the bench fails
+otherwise. The naive version's large matrix products use OpenBLAS's threads, which
+on a busy machine slow it a lot; ``OPENBLAS_NUM_THREADS=1`` gives the comparison
+without that effect (the fast path keeps its products small enough to stay on one
+thread either way).
 """
 from __future__ import annotations
 
@@ -52,7 +56,7 @@ def make_inputs(n_views: int, width: int, height: int, n_sources: int, all_confi
 
 def worker(args) -> None:
     scene, depths, confs = make_inputs(args.views, args.width, args.height, args.sources, args.all_confident)
-    opt = FusionOptions(conf=0.9, min_views=3, reproj=1.0, rel_depth=0.01)
+    opt = FusionOptions(conf=0.9, min_views=3, reproj=1.0, rel_depth=0.01, workers=2 if args.worker == "fast2" else 1)
 
     def run(pairs):
         if args.worker == "naive":
@@ -94,7 +98,7 @@ def main() -> None:
     p.add_argument("--sources", type=int, default=10)
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--quick", action="store_true", help="9 views of 160x120, 1 repeat")
-    p.add_argument("--worker", choices=["naive", "fast"], help=argparse.SUPPRESS)
+    p.add_argument("--worker", choices=["naive", "fast", "fast2"], help=argparse.SUPPRESS)
     p.add_argument("--points-out", help=argparse.SUPPRESS)
     p.add_argument("--all-confident", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -103,33 +107,37 @@ def main() -> None:
         return
     if args.quick:
         args.views, args.width, args.height, args.sources, args.repeat = 9, 160, 120, 4, 1
+    blas = os.environ.get("OPENBLAS_NUM_THREADS", "default")
     print(
         f"fusion bench: {args.views} views, {args.width}x{args.height} maps, {args.sources} sources, "
-        f"conf 0.9 / 3 views / 1 px / 0.01; best of {args.repeat}, each run in its own process"
+        f"conf 0.9 / 3 views / 1 px / 0.01; best of {args.repeat}, each run in its own process; "
+        f"{os.cpu_count()} CPUs, OPENBLAS_NUM_THREADS={blas}"
     )
     rows = []
     failed = False
     with tempfile.TemporaryDirectory() as tmp:
         for setting, label in ((False, "typical"), (True, "all confident")):
-            runs = {"naive": [], "fast": []}
+            impls = {"naive": "naive (per view, per source)", "fast": "fuse_depth_maps", "fast2": "fuse_depth_maps, workers=2"}
+            runs = {k: [] for k in impls}
             for _ in range(args.repeat):
-                for impl in ("naive", "fast"):
+                for impl in impls:
                     runs[impl].append(run_worker(impl, args, setting, os.path.join(tmp, f"{impl}.npy")))
-            a, b = np.load(os.path.join(tmp, "naive.npy")), np.load(os.path.join(tmp, "fast.npy"))
-            same = a.shape == b.shape and np.array_equal(a, b)
-            failed |= not same
+            base = np.load(os.path.join(tmp, "naive.npy"))
             t_naive = min(r["seconds"] for r in runs["naive"])
-            t_fast = min(r["seconds"] for r in runs["fast"])
-            for impl, t in (("naive (per view, per source)", t_naive), ("fuse_depth_maps", t_fast)):
-                r = runs["naive" if impl.startswith("naive") else "fast"][0]
+            for impl, name in impls.items():
+                other = np.load(os.path.join(tmp, f"{impl}.npy"))
+                same = other.shape == base.shape and np.array_equal(other, base)
+                failed |= not same
+                t = min(r["seconds"] for r in runs[impl])
+                r = runs[impl][0]
                 rows.append(
                     (
                         label,
                         f"{r['photo'] * 100:.0f}%",
-                        impl,
+                        name,
                         f"{t:.3f}",
                         f"{t_naive / t:.1f}x",
-                        f"{max(x['peak_rss_kib'] for x in runs['naive' if impl.startswith('naive') else 'fast']) / 1024:.0f}",
+                        f"{max(x['peak_rss_kib'] for x in runs[impl]) / 1024:.0f}",
                         f"{r['rss_before_kib'] / 1024:.0f}",
                         str(r["points"]),
                         "yes" if same else "NO",

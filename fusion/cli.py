@@ -82,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="fuse maps upsampled by this factor (PVA-MVSNet: 2, with --reproj 0.5 --rel-depth 0.005)",
     )
     p.add_argument("--voxel", type=_positive(float), default=None, help="down-sample the cloud to one point per voxel")
+    p.add_argument("--workers", type=_positive(int), default=1, help="reference views fused at once, in threads (1)")
     p.add_argument("--save-masks", metavar="DIR", help="write %%08d_{photo,geo,final}.png masks here")
     p.add_argument("--stats", metavar="JSON", help="write per-view statistics here")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary line")
@@ -156,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
         voxel=args.voxel,
         geo_all_pixels=bool(args.save_masks),
         keep_masks=bool(args.save_masks),
+        workers=args.workers,
     )
     points, colors, stats = fuse_depth_maps(
         cameras, depths, confs, lambda v: load_image(scene.views[v].image_path), scene.pairs, opt

@@ -35,10 +35,13 @@ match (PVA-MVSNet fuses at twice the map size with halved thresholds: pass
 ``reproj=0.5, rel_depth=0.005`` too). ``voxel`` down-samples the cloud at the end.
 
 Work is vectorised over pixels and over each view's sources, in blocks of bounded
-size; only one reference image is held at a time.
+size; only one reference image is held at a time. ``workers=N`` fuses N reference
+views at once in threads (NumPy and OpenCV release the GIL; the output is the same,
+in the same order); ``images``, when a callable, is then called from those threads.
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Sequence, Union
 
@@ -64,8 +67,11 @@ class FusionOptions:
     voxel: float | None = None
     geo_all_pixels: bool = False
     keep_masks: bool = False
+    workers: int = 1
 
     def __post_init__(self) -> None:
+        if int(self.workers) != self.workers or self.workers < 1:
+            raise ValueError(f"workers must be a positive integer, got {self.workers}")
         if not np.isfinite(self.conf):
             raise ValueError(f"conf must be a number, got {self.conf}")
         if self.min_views < 0:
@@ -139,83 +145,89 @@ def fuse_depth_maps(
             raise ValueError(f"view {v} has a depth map but no camera")
         cams[v] = cameras[v].scaled(f) if f > 1 else cameras[v]
         maps[v] = upsample_bilinear(d, f) if f > 1 else d
-    prepared: dict[int, np.ndarray] = {}
-
-    def source_map(v: int) -> np.ndarray:
-        if v not in prepared:
-            prepared[v] = prepare_depth(maps[v])
-        return prepared[v]
-
-    conf_t = np.float32(opt.conf)
-    all_pts: list[np.ndarray] = []
-    all_rgb: list[np.ndarray] = []
-    stats: list[ViewStats] = []
-    for ref, listed in pairs.items():
+    refs = []
+    for ref in pairs:
         if ref not in maps:
             continue
         if ref not in confs:
             raise ValueError(f"view {ref} has a depth map but no confidence map")
-        depth = maps[ref]
-        conf = _as_map(confs[ref], "confidence", ref)
-        if conf.shape != depths[ref].shape:
-            raise ValueError(f"view {ref}: confidence {conf.shape} and depth {depths[ref].shape} differ in shape")
-        if f > 1:
-            conf = upsample_bilinear(conf, f)
-        listed = [s for s in listed if s != ref]
-        if opt.max_sources is not None:
-            listed = listed[: opt.max_sources]
-        used = [s for s in listed if s in maps]
-        missing = [s for s in listed if s not in maps]
+        c = np.asarray(confs[ref])
+        if c.shape != np.shape(depths[ref]):
+            raise ValueError(f"view {ref}: confidence {c.shape} and depth {np.shape(depths[ref])} differ in shape")
+        refs.append(ref)
+    # Every map that is some view's source, ready for sampling (done up front so that
+    # worker threads only read shared data).
+    needed = {s for r in refs for s in pairs[r] if s in maps and s != r}
+    prepared = {v: prepare_depth(maps[v]) for v in needed}
 
-        finite_d = np.isfinite(depth)
-        finite_c = np.isfinite(conf)
-        photo = finite_c & (conf > conf_t)
-        valid = finite_d & (depth > 0)
-        cand = valid if opt.geo_all_pixels else (valid & photo)
-        ys, xs = np.nonzero(cand)
-        d_c = depth[ys, xs]
-        counts, sums = check_consistency(
-            cams[ref], xs, ys, d_c, [(cams[s], source_map(s)) for s in used], opt.reproj, opt.rel_depth
-        )
-        geo_c = counts >= opt.min_views
-        keep = geo_c & photo[ys, xs]
-        # Float32 sum then a float64 division by the count, as the reference averages.
-        fused = (sums[keep] + d_c[keep]) / (counts[keep].astype(np.int64) + 1)
-        kx, ky = xs[keep], ys[keep]
-        pts = backproject(cams[ref], kx, ky, fused).astype(np.float32)
-        if len(pts):
-            img = _image_for(images, ref)
-            rgb = sample_colors(img, kx, ky, depth.shape) if img is not None else np.zeros((len(pts), 3), np.uint8)
-        else:
-            rgb = np.zeros((0, 3), np.uint8)
-        all_pts.append(pts)
-        all_rgb.append(rgb)
+    def one_view(ref: int) -> tuple[np.ndarray, np.ndarray, ViewStats]:
+        return _fuse_view(ref, pairs[ref], maps, cams, prepared, confs[ref], images, opt)
 
-        npx = depth.size
-        masks = None
-        if opt.keep_masks:
-            geo_m = np.zeros(depth.shape, bool)
-            geo_m[ys, xs] = geo_c
-            final_m = np.zeros(depth.shape, bool)
-            final_m[ky, kx] = True
-            masks = {"photo": photo, "geo": geo_m, "final": final_m}
-        stats.append(
-            ViewStats(
-                view=ref,
-                sources=used,
-                missing_sources=missing,
-                pixels=npx,
-                nonfinite_depth=int(npx - finite_d.sum()),
-                nonfinite_conf=int(npx - finite_c.sum()),
-                photo=float(photo.sum() / npx),
-                geo=float(geo_c.sum() / npx) if opt.geo_all_pixels else None,
-                final=float(keep.sum() / npx),
-                points=int(len(pts)),
-                masks=masks,
-            )
-        )
-    points = np.concatenate(all_pts) if all_pts else np.zeros((0, 3), np.float32)
-    colors = np.concatenate(all_rgb) if all_rgb else np.zeros((0, 3), np.uint8)
+    if opt.workers > 1 and len(refs) > 1:
+        with ThreadPoolExecutor(max_workers=opt.workers) as pool:
+            results = list(pool.map(one_view, refs))
+    else:
+        results = [one_view(r) for r in refs]
+    stats = [r[2] for r in results]
+    points = np.concatenate([r[0] for r in results]) if results else np.zeros((0, 3), np.float32)
+    colors = np.concatenate([r[1] for r in results]) if results else np.zeros((0, 3), np.uint8)
     if opt.voxel is not None:
         points, colors = voxel_downsample(points, colors, opt.voxel)
     return points, colors, stats
+
+
+def _fuse_view(ref, listed, maps, cams, prepared, conf, images, opt):
+    depth = maps[ref]
+    conf = _as_map(conf, "confidence", ref)
+    if opt.upsample > 1:
+        conf = upsample_bilinear(conf, int(opt.upsample))
+    listed = [s for s in listed if s != ref]
+    if opt.max_sources is not None:
+        listed = listed[: opt.max_sources]
+    used = [s for s in listed if s in maps]
+    missing = [s for s in listed if s not in maps]
+
+    finite_d = np.isfinite(depth)
+    finite_c = np.isfinite(conf)
+    photo = finite_c & (conf > np.float32(opt.conf))
+    valid = finite_d & (depth > 0)
+    cand = valid if opt.geo_all_pixels else (valid & photo)
+    ys, xs = np.nonzero(cand)
+    d_c = depth[ys, xs]
+    counts, sums = check_consistency(
+        cams[ref], xs, ys, d_c, [(cams[s], prepared[s]) for s in used], opt.reproj, opt.rel_depth
+    )
+    geo_c = counts >= opt.min_views
+    keep = geo_c & photo[ys, xs]
+    # Float32 sum then a float64 division by the count, as the reference averages.
+    fused = (sums[keep] + d_c[keep]) / (counts[keep].astype(np.int64) + 1)
+    kx, ky = xs[keep], ys[keep]
+    pts = backproject(cams[ref], kx, ky, fused).astype(np.float32)
+    img = _image_for(images, ref) if len(pts) else None
+    if img is not None:
+        rgb = sample_colors(img, kx, ky, depth.shape)
+    else:
+        rgb = np.zeros((len(pts), 3), np.uint8)
+
+    npx = depth.size
+    masks = None
+    if opt.keep_masks:
+        geo_m = np.zeros(depth.shape, bool)
+        geo_m[ys, xs] = geo_c
+        final_m = np.zeros(depth.shape, bool)
+        final_m[ky, kx] = True
+        masks = {"photo": photo, "geo": geo_m, "final": final_m}
+    stats = ViewStats(
+        view=ref,
+        sources=used,
+        missing_sources=missing,
+        pixels=npx,
+        nonfinite_depth=int(npx - finite_d.sum()),
+        nonfinite_conf=int(npx - finite_c.sum()),
+        photo=float(photo.sum() / npx),
+        geo=float(geo_c.sum() / npx) if opt.geo_all_pixels else None,
+        final=float(keep.sum() / npx),
+        points=int(len(pts)),
+        masks=masks,
+    )
+    return pts, rgb, stats

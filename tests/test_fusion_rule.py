@@ -47,6 +47,15 @@ def test_same_cloud_as_the_straightforward_implementation(noisy, kw):
         assert s.points == int(finals[s.view].sum())
 
 
+def test_threads_give_the_same_cloud(noisy):
+    scene, depths, confs = noisy
+    images = {v: np.full((60, 80, 3), v, np.uint8) for v in depths}
+    one = fuse_depth_maps(scene.cameras, depths, confs, images, scene.pairs, FusionOptions(workers=1))
+    three = fuse_depth_maps(scene.cameras, depths, confs, images, scene.pairs, FusionOptions(workers=3))
+    assert np.array_equal(one[0], three[0]) and np.array_equal(one[1], three[1])
+    assert [s.as_dict() for s in one[2]] == [s.as_dict() for s in three[2]]
+
+
 def test_exact_depths_fuse_onto_the_surface():
     scene = make_scene(9, 80, 60, 5, spread_deg=8)
     ones = {v: np.ones_like(d) for v, d in scene.depths.items()}
@@ -199,6 +208,14 @@ def test_map_camera_and_backproject():
 
 
 def test_options_are_validated():
-    for bad in ({"reproj": 0}, {"rel_depth": -1}, {"min_views": -1}, {"upsample": 0}, {"voxel": 0.0}, {"max_sources": 0}):
+    for bad in (
+        {"reproj": 0},
+        {"rel_depth": -1},
+        {"min_views": -1},
+        {"upsample": 0},
+        {"voxel": 0.0},
+        {"max_sources": 0},
+        {"workers": 0},
+    ):
         with pytest.raises(ValueError):
             FusionOptions(**bad)
