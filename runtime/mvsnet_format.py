@@ -51,11 +51,12 @@ def read_cam_file(path: str | os.PathLike) -> Camera:
     except OSError as e:
         raise InputError(path, f"cannot read cam file ({e.strerror})") from None
     words = [ln for ln in lines if ln]
-    try:
-        e_at = words.index("extrinsic")
-        i_at = words.index("intrinsic")
-    except ValueError:
-        raise InputError(path, "not an MVSNet cam file (no 'extrinsic'/'intrinsic' headers)") from None
+    if "extrinsic" not in words:
+        raise InputError(path, "not an MVSNet cam file (no 'extrinsic' header)")
+    if "intrinsic" not in words:
+        raise InputError(path, f"cam file has too few lines ({len(lines)}; no 'intrinsic' block)")
+    e_at = words.index("extrinsic")
+    i_at = words.index("intrinsic")
     ext_rows = words[e_at + 1 : e_at + 5]
     int_rows = words[i_at + 1 : i_at + 4]
     if len(ext_rows) < 4 or len(int_rows) < 3 or i_at < e_at + 5:
@@ -169,6 +170,8 @@ def read_mvsnet_scene(root: str | os.PathLike) -> Scene:
     views: dict[int, View] = {}
     for vid in ids:
         cam_path = os.path.join(cams_dir, f"{vid:08d}_cam.txt")
+        if not os.path.isfile(cam_path) and find_image(img_dir, vid) is None:
+            raise InputError(pair_path, f"unknown view id {vid}: no cams/{vid:08d}_cam.txt and no image for it")
         if not os.path.isfile(cam_path):
             raise InputError(cam_path, f"missing cam file for view {vid} named in pair.txt")
         img = find_image(img_dir, vid)

@@ -68,7 +68,8 @@ def test_cam_file_depth_line_variants(tmp_path):
         (CAM.format(depth="0.5 -0.01"), "interval must be > 0"),
         (CAM.format(depth="0.5 x"), "non-numeric value 'x'"),
         (CAM.replace("0 1 0 0.2", "0 0 0 0.2").format(depth=""), "not a rotation"),
-        ("extrinsic\n1 0 0 0\n", "not an MVSNet cam file"),
+        ("extrinsic\n1 0 0 0\n", "too few lines"),
+        ("hello\n", "not an MVSNet cam file"),
     ],
 )
 def test_cam_file_errors(tmp_path, text, needle):
@@ -147,6 +148,7 @@ def test_scene_missing_cam_is_named(tmp_path):
     (tmp_path / "pair.txt").write_text("1\n0\n1 1 1.0\n")
     (tmp_path / "cams" / "00000000_cam.txt").write_text(CAM.format(depth="0.5 0.01"))
     cv2.imwrite(str(tmp_path / "images" / "00000000.png"), np.zeros((8, 8, 3), np.uint8))
+    cv2.imwrite(str(tmp_path / "images" / "00000001.png"), np.zeros((8, 8, 3), np.uint8))
     with pytest.raises(InputError, match="missing cam file for view 1") as e:
         read_mvsnet_scene(tmp_path)
     assert e.value.path.endswith("00000001_cam.txt")
