@@ -52,6 +52,13 @@ class _Reader:
         self.pos += size
         return vals
 
+    def count(self, min_record: int) -> int:
+        """A record count, checked against the bytes left (each record >= min_record)."""
+        (n,) = self.take("Q")
+        if n * min_record > len(self.data) - self.pos:
+            raise InputError(self.path, f"truncated COLMAP binary (says {n} records, has bytes for fewer)")
+        return int(n)
+
     def string(self) -> str:
         end = self.data.find(b"\0", self.pos)
         if end < 0:
@@ -101,7 +108,7 @@ def _quat_to_R(q: np.ndarray) -> np.ndarray:
 
 def read_cameras_bin(path: str) -> dict[int, tuple[str, int, int, np.ndarray]]:
     r = _Reader(path)
-    (n,) = r.take("Q")
+    n = r.count(24)
     cams = {}
     for _ in range(n):
         cid, mid, w, h = r.take("iiQQ")
@@ -138,7 +145,7 @@ def _data_lines(path: str):
 
 def read_images_bin(path: str) -> dict[int, dict]:
     r = _Reader(path)
-    (n,) = r.take("Q")
+    n = r.count(73)
     images = {}
     for _ in range(n):
         iid, qw, qx, qy, qz, tx, ty, tz, cid = r.take("idddddddi")
@@ -182,7 +189,7 @@ def read_images_txt(path: str) -> dict[int, dict]:
 
 def read_points_bin(path: str) -> tuple[np.ndarray, np.ndarray]:
     r = _Reader(path)
-    (n,) = r.take("Q")
+    n = r.count(51)
     ids = np.zeros(n, np.int64)
     xyz = np.zeros((n, 3))
     for k in range(n):
@@ -199,9 +206,11 @@ def read_points_txt(path: str) -> tuple[np.ndarray, np.ndarray]:
     for i, line in _data_lines(path):
         parts = line.split()
         try:
+            if len(parts) < 4:
+                raise ValueError
             ids.append(int(parts[0]))
             xyz.append([float(v) for v in parts[1:4]])
-        except (ValueError, IndexError):
+        except ValueError:
             raise InputError(path, f"line {i}: expected 'POINT3D_ID X Y Z R G B ERROR TRACK...'") from None
     return np.array(ids, np.int64), np.array(xyz, np.float64).reshape(-1, 3)
 
