@@ -22,6 +22,8 @@ class FuseReport:
     views: list[dict]
     mmp_replaced: int | None
     nonfinite_dropped: int
+    xyz: np.ndarray  # [M, 3] float32
+    rgb: np.ndarray  # [M, 3] uint8
 
 
 def fuse_result(
@@ -60,4 +62,6 @@ def fuse_result(
         views=[s.as_dict() for s in stats],
         mmp_replaced=replaced,
         nonfinite_dropped=int(sum(s.nonfinite_depth for s in stats)),
+        xyz=points,
+        rgb=colors,
     )

@@ -117,3 +117,25 @@ def test_default_run_fuses_a_cloud_trimesh_opens(exported, tmp_path):
     cloud = trimesh.load(out / "fused.ply")
     assert len(cloud.vertices) == n and n > 0
     assert (out / "preview" / "00000000.png").exists()
+
+
+def test_python_api_matches_the_cli(exported, tmp_path):
+    from pvamvs.runtime import DepthModel, InferOptions, load_scene, reconstruct
+    from pvamvs.fusion.filter_fuse import FusionOptions
+
+    _, onnx_path = exported
+    scene_dir = write_scene(tmp_path / "scene")
+    run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(tmp_path / "cli"), "--conf", "0.3", "--min-views", "1")
+    model = DepthModel(onnx_path, provider="cpu")
+    rec = reconstruct(model, load_scene(scene_dir), tmp_path / "api", InferOptions(), fusion_options=FusionOptions(conf=0.3, min_views=1))
+    depth, conf, cam = rec.maps[0][2]
+    assert np.array_equal(depth, read_pfm(tmp_path / "cli" / "depth_est" / "00000002.pfm"))
+    assert cam.K[0, 2] == pytest.approx(scene_cx(scene_dir) / 4)
+    assert (tmp_path / "api" / "fused.ply").read_bytes() == (tmp_path / "cli" / "fused.ply").read_bytes()
+    assert rec.points.shape[1] == 3 and len(rec.points) == len(rec.colors)
+
+
+def scene_cx(scene_dir):
+    from pvamvs.runtime.mvsnet_format import read_cam_file
+
+    return read_cam_file(scene_dir / "cams" / "00000002_cam.txt").K[0, 2]

@@ -168,3 +168,21 @@ def test_temple_middlebury_matches_its_mvsnet_copy():
         assert cam.depth_min <= rc.depth_min * 1.03 and cam.depth_max >= rc.depth_max * 0.97
         # geometric view selection agrees with the dataset's pair.txt on the best two
         assert set(scene.pairs[vid][:2]) & set(pairs[vid][:2])
+
+
+def test_temple_cameras_as_a_colmap_model(tmp_path):
+    root = shared_path("data", "middlebury", "templeSparseRing")
+    bbox = (-0.073568, 0.021728, -0.012445, 0.028855, 0.181892, 0.062736)
+    mb = load_scene(root, bbox=bbox)
+    cams = [(mb.views[v].camera.K, mb.views[v].camera.extrinsic) for v in sorted(mb.views)]
+    pts = np.random.default_rng(0).uniform(bbox[:3], bbox[3:], size=(2000, 3))
+    write_colmap(tmp_path, cams, pts, model="PINHOLE")
+    # PINHOLE params are (fx, fy, cx, cy): write_colmap takes them from each K
+    scene = load_scene(tmp_path)
+    assert scene.format == "colmap" and len(scene.views) == 16
+    for v in range(16):
+        c, m = scene.views[v].camera, mb.views[v].camera
+        assert np.allclose(c.K, m.K) and np.allclose(c.extrinsic, m.extrinsic, atol=1e-9)
+        # sparse-point range within 15% of the box's range at both ends
+        assert abs(c.depth_min / m.depth_min - 1) < 0.15 and abs(c.depth_max / m.depth_max - 1) < 0.15
+    assert set(scene.pairs[0][:3]) & set(mb.pairs[0][:3])
