@@ -1,0 +1,127 @@
+"""What is in a scene: textured objects on a textured ground inside a textured room.
+
+``compose_scene(rng, rig, mix)`` places ``mix.count`` objects (kinds drawn by
+``mix.weights``) in the rig's region, some resting on the ground, some
+floating, overlapping each other in depth so views see occlusions; keeps them
+clear of every camera; and encloses everything in a room so that every ray
+hits something (depth is defined at every pixel).
+
+Mixes (``MIXES``): ``train`` for the training seeds; ``holdout`` (other
+proportions, counts and sizes, more floating and thin objects) for validation
+on object mixes the model never saw; ``demo`` a tidy, varied one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .primitives import KINDS, Ground, Primitive, Room, rotation_zyx
+from .rigs import Rig
+from .textures import TEXTURE_SIZE, Texture, random_texture
+
+
+@dataclass(frozen=True)
+class ObjectMix:
+    name: str
+    weights: tuple[tuple[str, float], ...]
+    count: tuple[int, int]  # inclusive
+    size: tuple[float, float]  # half extent, in units of the region radius
+    float_prob: float
+    tilt_prob: float
+    specular: tuple[float, float]
+
+
+MIXES = {
+    "train": ObjectMix("train", (("box", 0.45), ("ellipsoid", 0.3), ("cylinder", 0.25)), (4, 9), (0.12, 0.42), 0.25, 0.3, (0.0, 0.25)),
+    "holdout": ObjectMix("holdout", (("box", 0.2), ("ellipsoid", 0.2), ("cylinder", 0.6)), (8, 13), (0.07, 0.3), 0.45, 0.6, (0.0, 0.4)),
+    "demo": ObjectMix("demo", (("box", 0.35), ("ellipsoid", 0.35), ("cylinder", 0.3)), (6, 8), (0.15, 0.35), 0.2, 0.3, (0.05, 0.2)),
+}
+
+
+@dataclass
+class SceneContent:
+    """``primitives[0]`` is the ground, ``[1]`` the room, the rest are objects."""
+
+    primitives: list[Primitive]
+    textures: list[Texture]
+    light_dir: np.ndarray  # unit vector towards the key light
+    n_objects: int
+
+
+def _clear_of_cameras(center: np.ndarray, reach: float, cam_centers: np.ndarray, margin: float) -> bool:
+    return bool(np.all(np.linalg.norm(cam_centers - center, axis=1) > reach + margin))
+
+
+def _object(rng: np.random.Generator, mix: ObjectMix, rig: Rig, texture: int) -> Primitive:
+    names = [k for k, _ in mix.weights]
+    probs = np.array([w for _, w in mix.weights])
+    kind = str(rng.choice(names, p=probs / probs.sum()))
+    r = rig.region_radius
+    half = rng.uniform(*mix.size, 3) * r
+    if kind == "cylinder":
+        half[1] = half[0]
+        half[2] *= rng.uniform(0.8, 2.5)  # cylinders: from discs to columns
+    if kind == "ellipsoid" and rng.random() < 0.5:
+        half[:] = half[0]  # half of them spheres
+    yaw = rng.uniform(0, 2 * np.pi)
+    tilted = rng.random() < mix.tilt_prob
+    pitch, roll = (rng.normal(0, 0.5, 2) if tilted else (0.0, 0.0))
+    rot = rotation_zyx(yaw, pitch, roll)
+    # Radial placement with a bias to the centre so that objects overlap in depth.
+    ang = rng.uniform(0, 2 * np.pi)
+    dist = r * np.sqrt(rng.uniform(0, 1)) * 1.1
+    xy = rig.region_center[:2] + dist * np.array([np.cos(ang), np.sin(ang)])
+    # Lowest point of the rotated shape above its centre (exact for boxes, an
+    # upper bound for the others): resting objects touch the ground.
+    extent_z = float(np.abs(rot[2]) @ half)
+    z = extent_z
+    if rng.random() < mix.float_prob:
+        z += rng.uniform(0.1, 0.9) * r
+    elif tilted:
+        z *= rng.uniform(0.6, 1.0)  # let tilted shapes sink a little into the ground
+    cls = KINDS[kind]
+    return cls(
+        center=np.array([xy[0], xy[1], z]),
+        size=half,
+        rotation=rot,
+        texture=texture,
+        specular=float(rng.uniform(*mix.specular)),
+        shininess=float(rng.uniform(8.0, 60.0)),
+    )
+
+
+def compose_scene(rng: np.random.Generator, rig: Rig, mix: ObjectMix) -> SceneContent:
+    cam_centers = np.stack([c.center for c in rig.cameras])
+    textures: list[Texture] = []
+
+    def add_texture(world_per_tile: float) -> int:
+        textures.append(Texture(random_texture(rng), TEXTURE_SIZE / world_per_tile))
+        return len(textures) - 1
+
+    r = rig.region_radius
+    ground = Ground(center=np.zeros(3), size=np.ones(3), texture=add_texture(rng.uniform(0.6, 3.0) * r), specular=float(rng.uniform(0, 0.1)))
+    pts = np.concatenate([cam_centers, rig.region_center[None] + [[r, r, 0], [-r, -r, 0]]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid = (lo + hi) / 2
+    half_xy = (hi - lo)[:2] / 2 + rng.uniform(0.6, 1.6, 2) * r
+    height = max(hi[2] + rng.uniform(0.8, 2.0) * r, 2.5 * r)
+    room = Room(
+        center=np.array([mid[0], mid[1], height / 2]),
+        size=np.array([half_xy[0], half_xy[1], height / 2]),
+        texture=add_texture(rng.uniform(1.0, 4.0) * r),
+    )
+    objects: list[Primitive] = []
+    n = int(rng.integers(mix.count[0], mix.count[1] + 1))
+    attempts = 0
+    while len(objects) < n and attempts < 20 * n:
+        attempts += 1
+        obj = _object(rng, mix, rig, texture=-1)
+        if not _clear_of_cameras(obj.center, obj.bounding_radius(), cam_centers, 0.4 * r):
+            continue
+        obj.texture = add_texture(rng.uniform(0.25, 1.2) * r)
+        objects.append(obj)
+    el = np.radians(rng.uniform(30.0, 75.0))
+    az = rng.uniform(0, 2 * np.pi)
+    light = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    return SceneContent([ground, room, *objects], textures, light, len(objects))

@@ -1,0 +1,181 @@
+"""Procedural, tileable colour textures and their mip pyramids.
+
+Every texture is a float32 [T,T,3] image in [0,1] that wraps around in both
+directions (so surfaces can repeat it without seams): noise is made in the
+Fourier domain (periodic by construction), stripes and checkers use periods
+that divide T. ``random_texture(rng)`` draws one of the kinds below, sometimes
+blended with another through a noise mask, so that a scene holds fine and
+coarse, high- and low-contrast, regular and irregular surfaces.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+TEXTURE_SIZE = 256
+REMAP_ROW = 4096
+KINDS = ("noise", "stripes", "checker", "marble", "spots", "cells")
+
+
+def fourier_noise(rng: np.random.Generator, size: int, beta: float, low_cut: float = 1.0) -> np.ndarray:
+    """Periodic 1/f^beta noise [size,size], normalised to zero mean, unit std."""
+    fy = np.fft.fftfreq(size)[:, None] * size
+    fx = np.fft.rfftfreq(size)[None, :] * size
+    f = np.sqrt(fx * fx + fy * fy)
+    amp = np.where(f >= low_cut, np.maximum(f, 1e-9) ** (-beta / 2.0), 0.0)
+    spec = amp * (rng.standard_normal(amp.shape) + 1j * rng.standard_normal(amp.shape))
+    n = np.fft.irfft2(spec, s=(size, size))
+    n -= n.mean()
+    return (n / (n.std() + 1e-12)).astype(np.float32)
+
+
+def _palette(rng: np.random.Generator, k: int) -> np.ndarray:
+    """k colours: a random hue family with spread, saturations and values."""
+    base = rng.uniform(0, 180)
+    hues = (base + rng.normal(0, rng.uniform(5, 60), k)) % 180
+    sats = rng.uniform(0.1, 0.9, k) * 255
+    vals = rng.uniform(0.15, 0.95, k) * 255
+    hsv = np.stack([hues, sats, vals], axis=1).astype(np.uint8)[None]
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0].astype(np.float32) / 255.0
+
+
+def _colourise(field: np.ndarray, palette: np.ndarray) -> np.ndarray:
+    """Map a scalar field in [0,1] through a piecewise-linear colour ramp."""
+    k = len(palette)
+    x = np.clip(field, 0.0, 1.0) * (k - 1)
+    i = np.minimum(x.astype(np.int64), k - 2)
+    w = (x - i)[..., None]
+    return palette[i] * (1 - w) + palette[i + 1] * w
+
+
+def _to_unit(a: np.ndarray) -> np.ndarray:
+    lo, hi = np.percentile(a, (1, 99))
+    return np.clip((a - lo) / max(hi - lo, 1e-6), 0.0, 1.0)
+
+
+def _grid(size: int) -> tuple[np.ndarray, np.ndarray]:
+    y, x = np.mgrid[0:size, 0:size].astype(np.float32)
+    return x, y
+
+
+def _noise_field(rng, size):
+    return _to_unit(fourier_noise(rng, size, rng.uniform(1.6, 3.2)))
+
+
+def _stripes_field(rng, size):
+    x, y = _grid(size)
+    kx, ky = rng.integers(-6, 7, 2)
+    if kx == 0 and ky == 0:
+        kx = 3
+    phase = 2 * np.pi * (kx * x + ky * y) / size
+    warp = fourier_noise(rng, size, 3.0) * rng.uniform(0.0, 2.5)  # wood-like wobble
+    s = 0.5 + 0.5 * np.sin(phase + warp)
+    sharp = rng.uniform(1.0, 8.0)
+    return 1.0 / (1.0 + np.exp(-sharp * (s - 0.5) * 2))
+
+
+def _checker_field(rng, size):
+    x, y = _grid(size)
+    n = int(rng.choice([2, 4, 8, 16]))
+    cell = size // n
+    c = ((x // cell + y // cell) % 2).astype(np.float32)
+    return np.clip(c * 0.8 + 0.1 + 0.15 * fourier_noise(rng, size, 2.5), 0, 1)
+
+
+def _marble_field(rng, size):
+    x, _ = _grid(size)
+    k = int(rng.integers(1, 5))
+    turb = np.abs(fourier_noise(rng, size, 2.2)) * rng.uniform(2.0, 6.0)
+    return 0.5 + 0.5 * np.sin(2 * np.pi * k * x / size + turb)
+
+
+def _spots_field(rng, size):
+    n = fourier_noise(rng, size, rng.uniform(2.5, 4.0), low_cut=rng.uniform(3, 10))
+    return 1.0 / (1.0 + np.exp(-6.0 * (n - rng.uniform(0.3, 1.0))))
+
+
+def _cells_field(rng, size):
+    """Distance to the nearest of a few random sites on the torus (Worley noise)."""
+    x, y = _grid(size)
+    sites = rng.uniform(0, size, (int(rng.integers(8, 40)), 2)).astype(np.float32)
+    best = np.full((size, size), np.inf, np.float32)
+    for sx, sy in sites:
+        dx = np.abs(x - sx)
+        dy = np.abs(y - sy)
+        dx = np.minimum(dx, size - dx)
+        dy = np.minimum(dy, size - dy)
+        best = np.minimum(best, dx * dx + dy * dy)
+    return _to_unit(np.sqrt(best))
+
+
+_FIELDS = {
+    "noise": _noise_field,
+    "stripes": _stripes_field,
+    "checker": _checker_field,
+    "marble": _marble_field,
+    "spots": _spots_field,
+    "cells": _cells_field,
+}
+
+
+def make_texture(rng: np.random.Generator, kind: str, size: int = TEXTURE_SIZE, contrast: float = 1.0) -> np.ndarray:
+    """One [size,size,3] texture of ``kind`` with fine grain added on top."""
+    field = _FIELDS[kind](rng, size)
+    tex = _colourise(field, _palette(rng, int(rng.integers(2, 5))))
+    # Fine grain everywhere: real surfaces are rarely perfectly flat-coloured.
+    grain = fourier_noise(rng, size, 1.2)[..., None] * rng.uniform(0.01, 0.06)
+    mean = tex.mean(axis=(0, 1), keepdims=True)
+    tex = mean + (tex - mean) * contrast + grain
+    return np.clip(tex, 0.0, 1.0).astype(np.float32)
+
+
+def random_texture(
+    rng: np.random.Generator, kinds: tuple[str, ...] = KINDS, size: int = TEXTURE_SIZE, low_texture_prob: float = 0.08
+) -> np.ndarray:
+    """A texture of a random kind; a third of them blend two kinds through a noise mask."""
+    contrast = rng.uniform(0.1, 0.3) if rng.random() < low_texture_prob else rng.uniform(0.6, 1.0)
+    tex = make_texture(rng, str(rng.choice(kinds)), size, contrast)
+    if rng.random() < 0.33:
+        other = make_texture(rng, str(rng.choice(kinds)), size, contrast)
+        mask = _spots_field(rng, size)[..., None]
+        tex = tex * (1 - mask) + other * mask
+    return tex.astype(np.float32)
+
+
+@dataclass
+class Texture:
+    """A tileable texture and ``scale`` texels per world unit, with its mip levels."""
+
+    image: np.ndarray
+    scale: float
+
+    def __post_init__(self) -> None:
+        levels = [np.ascontiguousarray(self.image, dtype=np.float32)]
+        while levels[-1].shape[0] > 4:
+            levels.append(cv2.resize(levels[-1], None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
+        self.levels = levels
+
+    def sample(self, u: np.ndarray, v: np.ndarray, footprint: float) -> np.ndarray:
+        """Bilinear, wrapped RGB at world-unit coordinates (u, v) -> [M,3].
+
+        ``footprint`` is the size of one sample in texels of level 0; the mip
+        level whose texels are about that size is used, so distant surfaces
+        do not alias.
+        """
+        level = int(np.clip(np.floor(np.log2(max(footprint, 1e-6))), 0, len(self.levels) - 1))
+        img = self.levels[level]
+        s = self.scale / (2**level)
+        size = img.shape[0]
+        # Wrap explicitly (float32 remap coordinates lose precision far from 0).
+        mu = np.mod(np.asarray(u, np.float64).ravel() * s, size).astype(np.float32)
+        mv = np.mod(np.asarray(v, np.float64).ravel() * s, size).astype(np.float32)
+        m = mu.size
+        # cv2.remap maps must be under 32767 on a side: lay the samples out in rows.
+        rows = -(-m // REMAP_ROW)
+        pad = rows * REMAP_ROW - m
+        mu = np.pad(mu, (0, pad)).reshape(rows, REMAP_ROW)
+        mv = np.pad(mv, (0, pad)).reshape(rows, REMAP_ROW)
+        out = cv2.remap(img, mu, mv, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        return out.reshape(-1, 3)[:m]

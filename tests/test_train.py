@@ -1,0 +1,98 @@
+"""pva-train: resumed runs continue the same loss curve; checkpoints, metrics and errors."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from pvamvs.models.checkpoint import load_checkpoint, read_checkpoint
+from pvamvs.models.train import TrainOptions, depth_errors, lr_at, main, summarise, train
+from pvamvs.synthetic import generate_scenes
+
+# Tiny but real: 64x64 crops, D=8, N=3, two 3-view scenes (6 samples).
+TINY = dict(views=3, depths=8, size=(64, 64), threads=1, log_every=100, depth_sampling="inverse")
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    generate_scenes(root, [1, 2], n_views=3, size=(72, 72), depth_num=8, ss=1)
+    return str(root)
+
+
+def _losses(run_dir) -> list[float]:
+    with open(run_dir / "metrics.jsonl") as f:
+        return [r["loss"] for r in map(json.loads, f) if r["kind"] == "step"]
+
+
+def test_resumed_run_continues_the_same_loss_curve(data, tmp_path):
+    straight = tmp_path / "straight"
+    train(TrainOptions(train_data=data, out_dir=str(straight), epochs=2, steps_per_epoch=3, **TINY))
+    reference = _losses(straight)
+    assert len(reference) == 6
+
+    # Stopped mid-epoch 2 (after 4 steps), then resumed from latest.ckpt.
+    split = tmp_path / "split"
+    train(TrainOptions(train_data=data, out_dir=str(split), epochs=2, steps_per_epoch=3, max_steps=4, **TINY))
+    state = read_checkpoint(split / "latest.ckpt")["train_state"]
+    assert state == {"epoch": 1, "step_in_epoch": 1, "global_step": 4}
+    train(TrainOptions(train_data=data, out_dir=str(split), epochs=2, steps_per_epoch=3, resume="auto", **TINY))
+    assert _losses(split) == reference  # bit for bit, not just close
+
+    # And resumed at an epoch boundary from a per-epoch checkpoint.
+    again = tmp_path / "again"
+    train(TrainOptions(train_data=data, out_dir=str(again), epochs=2, steps_per_epoch=3, resume=str(straight / "model_000000.ckpt"), **TINY))
+    assert _losses(again) == reference[3:]
+
+
+def test_checkpoints_are_in_the_released_form_and_load(data, tmp_path):
+    run = tmp_path / "run"
+    train(TrainOptions(train_data=data, val_data=data, val_list=data + "/train.txt", out_dir=str(run), epochs=1, steps_per_epoch=2, **TINY))
+    ckpt = read_checkpoint(run / "model_000000.ckpt")
+    assert {"epoch", "model", "optimizer", "config"} <= set(ckpt) and ckpt["epoch"] == 0
+    assert ckpt["config"]["arch"] == "vamvsnet" and ckpt["config"]["depth_sampling"] == "inverse"
+    model, config, _ = load_checkpoint(run / "latest.ckpt")
+    assert config.views == 3 and config.depths == (8,)
+    assert set(ckpt["val"]) >= {"median_rel", "mae", "within_1pct"}
+    log = (run / "train.log").read_text()
+    assert "epoch 1/1 step 2/2 loss" in log and "validation: median rel" in log
+
+
+def test_loss_goes_down_when_overfitting_one_sample(data, tmp_path):
+    torch.manual_seed(0)
+    run = tmp_path / "fit"
+    # One scene's 3 samples, 10 epochs: 30 steps.
+    opts = TrainOptions(train_data=data, out_dir=str(run), epochs=10, augment=False, lr=2e-3, **TINY)
+    opts.train_list = str(run.parent / "one.txt")
+    (run.parent / "one.txt").write_text("scene_000001\n")
+    train(opts)
+    losses = _losses(run)
+    assert len(losses) == 30
+    assert np.mean(losses[-6:]) < 0.7 * np.mean(losses[:6])
+
+
+def test_schedule_and_metrics():
+    assert lr_at(TrainOptions(train_data="", out_dir=""), 3) == pytest.approx(1e-3 * 0.9**3)
+    gt = torch.full((1, 2, 2), 2.0)
+    pred = torch.tensor([[[2.0, 2.03], [2.2, 0.0]]])
+    mask = torch.tensor([[[1.0, 1.0], [1.0, 0.0]]])
+    m = summarise([depth_errors(pred, gt, mask)])
+    assert m["pixels"] == 3
+    assert m["mae"] == pytest.approx(0.23 / 3, rel=1e-5)
+    assert m["median_rel"] == pytest.approx(0.015, rel=1e-4)
+    assert m["within_1pct"] == pytest.approx(1 / 3)
+
+
+def test_bad_input_is_one_line_naming_the_file(data, tmp_path, capsys):
+    assert main(["--train-data", str(tmp_path / "missing"), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"pva-train: error: {tmp_path / 'missing'}: no such data folder"
+    junk = tmp_path / "junk.ckpt"
+    junk.write_bytes(b"not a checkpoint")
+    assert main(["--train-data", data, "-o", str(tmp_path / "o"), "--resume", str(junk), "--size", "64x64"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"pva-train: error: {junk}: ") and "\n" not in err
+    with pytest.raises(SystemExit):
+        main(["--train-data", data, "-o", str(tmp_path / "o"), "--size", "100x64"])  # not a multiple of 32
