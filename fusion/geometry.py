@@ -117,8 +117,8 @@ def check_consistency(
     n_src = len(sources)
     if n == 0 or n_src == 0:
         return counts, sums
-    fwd = [pixel_transform(ref_camera, cam) for cam, _ in sources]
-    back = [pixel_transform(cam, ref_camera) for cam, _ in sources]
+    fwd = np.stack([pixel_transform(ref_camera, cam) for cam, _ in sources])  # [S,3,4]
+    back = np.stack([pixel_transform(cam, ref_camera) for cam, _ in sources])
     tol_rel = np.float32(rel_depth)
     # sqrt(e) < reproj  <=>  e < reproj**2 (saves a pass over every pixel-source pair).
     tol_px2 = float(reproj) ** 2
@@ -148,10 +148,10 @@ def check_consistency(
         wm, em, tm = w[:, :m], err[:, :m], tmp[:, :m]
         um, vm, dm, zm, rm = u32[:, :m], v32[:, :m], d_src[:, :m], zr[:, :m], rel[:, :m]
         okm, ok2m = ok[:, :m], ok2[:, :m]
-        # h = d_src * [u, v, 1]. One small product per source: a single big one
-        # wakes OpenBLAS's threads, whose spinning then slows everything else.
-        for s in range(n_src):
-            np.matmul(fwd[s], r, out=hm[s])
+        # h = d_src * [u, v, 1]: one stacked product, which NumPy runs as S small
+        # ones; a single big one wakes OpenBLAS's threads, whose spinning then slows
+        # everything else.
+        np.matmul(fwd, r, out=hm)
         u, v, ds = bi[:, 0], bi[:, 1], bi[:, 2]
         # One division and two products instead of two divisions (the costliest
         # step); the float32 coordinates remap sees are the same.
@@ -166,8 +166,7 @@ def check_consistency(
         # Back into the reference from [u ds, v ds, ds, 1]: q = d' * [x', y', 1].
         u *= ds
         v *= ds
-        for s in range(n_src):
-            np.matmul(back[s], bi[s], out=qm[s])
+        np.matmul(back, bi, out=qm)
         z = qm[:, 2]
         np.divide(1.0, z, out=wm)
         # x', y' and d' rounded to float32 before the tests, as the reference does.
@@ -187,10 +186,10 @@ def check_consistency(
         okm &= ok2m
         counts[lo:hi] = okm.sum(axis=0, dtype=np.int32)
         if sums is not None:
-            acc = sums[lo:hi]
-            # Source by source, in order: the float32 sum is then the reference's exactly.
-            for s in range(n_src):
-                np.add(acc, zm[s], out=acc, where=okm[s])
+            # NumPy reduces over the leading axis source by source, in order: the
+            # float32 sum is the reference's exactly.
+            np.copyto(zm, 0, where=~okm)
+            np.add.reduce(zm, axis=0, out=sums[lo:hi])
     return counts, sums
 
 
