@@ -17,7 +17,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=["mvsnet", "colmap", "middlebury"], help="scene layout (default: detected)")
     p.add_argument("--onnx", required=True, help="model exported by pva-export")
     p.add_argument("-o", "--output", help="output folder (default: ./<scene name>-pva)")
-    p.add_argument("--levels", type=int, default=1, help="pyramid levels, downsampling 2 (default 1)")
+    p.add_argument("--levels", type=int, default=3, help="pyramid levels, downsampling 2, aggregated by MMP (default 3)")
     p.add_argument("--depth-sampling", choices=["linear", "inverse"], help="hypothesis sampling (default: the model's)")
     p.add_argument("--interval-scale", type=float, default=1.0, help="MVSNet interval scale: interval = file interval * S")
     p.add_argument("--depth-range", type=float, nargs=2, metavar=("MIN", "MAX"), help="every view's depth range (overrides the scene's)")

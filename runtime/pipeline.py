@@ -38,7 +38,7 @@ from .scene import Scene
 
 @dataclass
 class InferOptions:
-    levels: int = 1
+    levels: int = 3
     depth_sampling: str | None = None  # None: the model's pva.depth_sampling
     interval_scale: float = 1.0
     max_size: int | None = None
