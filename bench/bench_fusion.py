@@ -5,18 +5,20 @@ per-view implementation of the same rule (``fusion.naive``), on the same inputs.
     nice python bench/bench_fusion.py --quick    # smoke run, a few seconds
 
 Inputs are synthetic but consistent: the analytic scene of ``fusion.testscene``
-ray-traced into every view, with 0.2% depth noise and 3% outlier pixels, and
-confidences in two settings -- "typical" (high on the object, mixed on the
-background) and "all confident" (every pixel passes the photometric test, the
-worst case for the fast path, which only checks photometrically valid pixels).
+ray-traced into every view, with 0.2% depth noise and 3% outlier pixels. The
+confidences are drawn so that a chosen fraction of pixels passes ``conf > 0.9``
+(preferring the object, as real networks do), because that fraction decides the
+fast path's work: it checks only photometrically valid pixels, the straightforward
+version checks all. For scale: MVSNet's real temple maps (golden/temple_mvsnet)
+pass conf > 0.8 at 9-25% of pixels, 17% on average. 100% is the worst case.
 
-Each implementation runs in its own process (so peak RSS is its own): timings are
-the best of ``--repeat`` runs, alternating the implementations to share the
-machine's load fairly. All must produce the identical cloud; the bench fails
-otherwise. The naive version's large matrix products use OpenBLAS's threads, which
-on a busy machine slow it a lot; ``OPENBLAS_NUM_THREADS=1`` gives the comparison
-without that effect (the fast path keeps its products small enough to stay on one
-thread either way).
+Each implementation runs in its own process (so peak RSS is its own), after a
+one-view warm-up; timings are the best of ``--repeat`` runs, alternating the
+implementations to share the machine's load fairly. All must produce the identical
+cloud; the bench fails otherwise. The straightforward version's large matrix
+products run on OpenBLAS's threads, which on a busy machine slow it a lot;
+``OPENBLAS_NUM_THREADS=1`` gives the comparison without that effect (the fast path
+keeps its products small enough to stay on one thread either way).
 """
 from __future__ import annotations
 
@@ -35,27 +37,31 @@ from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps
 from pvamvs.fusion.naive import naive_fuse
 from pvamvs.fusion.testscene import make_scene, perturb
 
+IMPLS = {
+    "naive": "straightforward (per view, per source, all pixels)",
+    "fast": "fuse_depth_maps",
+    "fast2": "fuse_depth_maps, workers=2",
+}
 
-def make_inputs(n_views: int, width: int, height: int, n_sources: int, all_confident: bool, seed: int = 0):
+
+def make_inputs(n_views: int, width: int, height: int, n_sources: int, fraction: float, seed: int = 0):
     scene = make_scene(n_views, width, height, n_sources, spread_deg=25.0)
     rng = np.random.default_rng(seed)
     depths, confs = {}, {}
     for v, gt in scene.depths.items():
         depths[v] = perturb(gt, 0.002, 0.03, rng)
-        if all_confident:
-            confs[v] = np.ones_like(gt)
-            continue
-        # Object pixels (the sphere is nearer than 640) mostly confident, background
-        # mostly not, outliers random: about half the pixels pass conf > 0.9.
-        on_object = gt < 640
-        c = np.where(on_object, rng.uniform(0.85, 1.0, gt.shape), rng.uniform(0.3, 1.0, gt.shape))
-        c[depths[v] != depths[v]] = 0
-        confs[v] = c.astype(np.float32)
+        # Rank pixels, object (the sphere, nearer than 640) first, randomly within
+        # each part; the first `fraction` get confidences above 0.9.
+        rank = np.argsort(rng.random(gt.size) + (gt.ravel() >= 640), kind="stable")
+        c = rng.uniform(0.3, 0.9, gt.size)
+        top = rank[: int(round(fraction * gt.size))]
+        c[top] = rng.uniform(0.905, 1.0, top.size)
+        confs[v] = c.reshape(gt.shape).astype(np.float32)
     return scene, depths, confs
 
 
 def worker(args) -> None:
-    scene, depths, confs = make_inputs(args.views, args.width, args.height, args.sources, args.all_confident)
+    scene, depths, confs = make_inputs(args.views, args.width, args.height, args.sources, args.fraction)
     opt = FusionOptions(conf=0.9, min_views=3, reproj=1.0, rel_depth=0.01, workers=2 if args.worker == "fast2" else 1)
 
     def run(pairs):
@@ -76,14 +82,12 @@ def worker(args) -> None:
     print(json.dumps({"seconds": seconds, "rss_before_kib": rss_before, "peak_rss_kib": peak, "points": len(points), "photo": photo}))
 
 
-def run_worker(impl: str, args, setting: bool, out: str) -> dict:
+def run_worker(impl: str, args, fraction: float, out: str) -> dict:
     cmd = [
         sys.executable, os.path.abspath(__file__), "--worker", impl, "--points-out", out,
         "--views", str(args.views), "--width", str(args.width), "--height", str(args.height),
-        "--sources", str(args.sources),
-    ]
-    if setting:
-        cmd.append("--all-confident")
+        "--sources", str(args.sources), "--fraction", str(fraction),
+    ]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"{impl} worker failed:\n{proc.stderr[-2000:]}")
@@ -97,16 +101,19 @@ def main() -> None:
     p.add_argument("--height", type=int, default=296)
     p.add_argument("--sources", type=int, default=10)
     p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--fractions", default="0.17,0.35,1.0", help="fractions of pixels with conf > 0.9")
+    p.add_argument("--no-workers", action="store_true", help="skip the workers=2 rows")
     p.add_argument("--quick", action="store_true", help="9 views of 160x120, 1 repeat")
-    p.add_argument("--worker", choices=["naive", "fast", "fast2"], help=argparse.SUPPRESS)
+    p.add_argument("--worker", choices=list(IMPLS), help=argparse.SUPPRESS)
     p.add_argument("--points-out", help=argparse.SUPPRESS)
-    p.add_argument("--all-confident", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--fraction", type=float, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.worker:
         worker(args)
         return
     if args.quick:
         args.views, args.width, args.height, args.sources, args.repeat = 9, 160, 120, 4, 1
+    impls = {k: v for k, v in IMPLS.items() if not (args.no_workers and k == "fast2")}
     blas = os.environ.get("OPENBLAS_NUM_THREADS", "default")
     print(
         f"fusion bench: {args.views} views, {args.width}x{args.height} maps, {args.sources} sources, "
@@ -116,12 +123,11 @@ def main() -> None:
     rows = []
     failed = False
     with tempfile.TemporaryDirectory() as tmp:
-        for setting, label in ((False, "typical"), (True, "all confident")):
-            impls = {"naive": "naive (per view, per source)", "fast": "fuse_depth_maps", "fast2": "fuse_depth_maps, workers=2"}
+        for fraction in (float(f) for f in args.fractions.split(",")):
             runs = {k: [] for k in impls}
             for _ in range(args.repeat):
                 for impl in impls:
-                    runs[impl].append(run_worker(impl, args, setting, os.path.join(tmp, f"{impl}.npy")))
+                    runs[impl].append(run_worker(impl, args, fraction, os.path.join(tmp, f"{impl}.npy")))
             base = np.load(os.path.join(tmp, "naive.npy"))
             t_naive = min(r["seconds"] for r in runs["naive"])
             for impl, name in impls.items():
@@ -132,7 +138,6 @@ def main() -> None:
                 r = runs[impl][0]
                 rows.append(
                     (
-                        label,
                         f"{r['photo'] * 100:.0f}%",
                         name,
                         f"{t:.3f}",
@@ -143,15 +148,15 @@ def main() -> None:
                         "yes" if same else "NO",
                     )
                 )
-    head = ("confidences", "conf>0.9", "implementation", "seconds", "speedup", "peak RSS MiB", "RSS before MiB", "points", "identical")
+    head = ("conf>0.9", "implementation", "seconds", "speedup", "peak RSS MiB", "RSS before MiB", "points", "identical")
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
     print("| " + " | ".join(h.ljust(w) for h, w in zip(head, widths)) + " |")
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:
         print("| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |")
-    print("RSS before: the process with its inputs loaded, before fusing; peak RSS includes it.")
+    print("RSS before: the process with its inputs loaded (and warmed up), before fusing; peak RSS includes it.")
     if failed:
-        raise SystemExit("the two implementations produced different clouds")
+        raise SystemExit("the implementations produced different clouds")
 
 
 if __name__ == "__main__":
