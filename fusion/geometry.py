@@ -125,13 +125,11 @@ def check_consistency(
     B = max(1, min(n, BLOCK_ELEMENTS // n_src))
     # Every work array is allocated once per call and reused by each block (fresh
     # arrays cost page faults); a view's last block uses their leading part.
-    f64 = lambda *shape: np.empty(shape, np.float64)  # noqa: E731
-    f32 = lambda *shape: np.empty(shape, np.float32)  # noqa: E731
-    ray, h, q = f64(4, B), f64(n_src, 3, B), f64(n_src, 3, B)
-    back_in = f64(n_src, 4, B)
+    ray = np.empty((4, B))
+    h, q, back_in = np.empty((n_src, 3, B)), np.empty((n_src, 3, B)), np.empty((n_src, 4, B))
     back_in[:, 3] = 1.0
-    w, err, tmp = f64(n_src, B), f64(n_src, B), f64(n_src, B)
-    u32, v32, d_src, zr, rel = f32(n_src, B), f32(n_src, B), f32(n_src, B), f32(n_src, B), f32(n_src, B)
+    w, err, tmp = (np.empty((n_src, B)) for _ in range(3))
+    u32, v32, d_src, zr, rel = (np.empty((n_src, B), np.float32) for _ in range(5))
     ok, ok2 = np.empty((n_src, B), bool), np.empty((n_src, B), bool)
     for lo in range(0, n, B):
         hi = min(n, lo + B)
