@@ -127,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
     if c:
         print(f"  accuracy {c['accuracy']:.4g}  completeness {c['completeness']:.4g}  overall {c['overall']:.4g}")
         print(f"  precision {c['precision']:.3f}  recall {c['recall']:.3f}  F-score {c['fscore']:.3f}")
+    else:
+        print("  no points were fused: recall 0, F-score 0.000")
     print(f"  level-0 depth maps: median relative error {metrics['depth_median_relative_error']:.4f}")
     print(f"pva-demo: done in {time.perf_counter() - t0:.1f} s (scene {t_gen:.1f} s, reconstruction {t_run:.1f} s)", file=sys.stderr)
     return 0
