@@ -73,13 +73,13 @@ def worker(args) -> None:
     first = next(iter(scene.pairs))
     run({first: scene.pairs[first]})
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     points = run(scene.pairs)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     photo = float(np.mean([(c > np.float32(0.9)).mean() for c in confs.values()]))
     np.save(args.points_out, points)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(json.dumps({"seconds": seconds, "rss_before_kib": rss_before, "peak_rss_kib": peak, "points": len(points), "photo": photo}))
+    print(json.dumps({"seconds": seconds, "cpu": cpu, "rss_before_kib": rss_before, "peak_rss_kib": peak, "points": len(points), "photo": photo}))
 
 
 def run_worker(impl: str, args, fraction: float, out: str) -> dict:
@@ -130,11 +130,13 @@ def main() -> None:
                     runs[impl].append(run_worker(impl, args, fraction, os.path.join(tmp, f"{impl}.npy")))
             base = np.load(os.path.join(tmp, "naive.npy"))
             t_naive = min(r["seconds"] for r in runs["naive"])
+            c_naive = min(r["cpu"] for r in runs["naive"])
             for impl, name in impls.items():
                 other = np.load(os.path.join(tmp, f"{impl}.npy"))
                 same = other.shape == base.shape and np.array_equal(other, base)
                 failed |= not same
                 t = min(r["seconds"] for r in runs[impl])
+                c = min(r["cpu"] for r in runs[impl])
                 r = runs[impl][0]
                 rows.append(
                     (
@@ -142,19 +144,25 @@ def main() -> None:
                         name,
                         f"{t:.3f}",
                         f"{t_naive / t:.1f}x",
+                        f"{c:.3f}",
+                        f"{c_naive / c:.1f}x",
                         f"{max(x['peak_rss_kib'] for x in runs[impl]) / 1024:.0f}",
                         f"{r['rss_before_kib'] / 1024:.0f}",
                         str(r["points"]),
                         "yes" if same else "NO",
                     )
                 )
-    head = ("conf>0.9", "implementation", "seconds", "speedup", "peak RSS MiB", "RSS before MiB", "points", "identical")
+    head = ("conf>0.9", "implementation", "wall s", "speedup", "CPU s", "CPU speedup", "peak RSS MiB", "RSS before MiB", "points", "identical")
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
     print("| " + " | ".join(h.ljust(w) for h, w in zip(head, widths)) + " |")
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:
         print("| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |")
-    print("RSS before: the process with its inputs loaded (and warmed up), before fusing; peak RSS includes it.")
+    print(
+        "wall s / CPU s: best of the runs (CPU time sums all threads; it moves less than wall time when\n"
+        "the machine is busy). RSS before: the process with its inputs loaded and warmed up, before\n"
+        "fusing; peak RSS includes it."
+    )
     if failed:
         raise SystemExit("the implementations produced different clouds")
 

@@ -76,6 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eps-low", type=_finite, default=0.5, help="MMP: replace where confidence < EPS_LOW (0.5)")
     p.add_argument("--eps-high", type=_finite, default=0.9, help="MMP: ...by the coarser level where its confidence > EPS_HIGH (0.9)")
     p.add_argument(
+        "--edge-rel",
+        type=_positive(float),
+        default=0.05,
+        help="MMP: coarse neighbours differing in depth by more than this fraction straddle an edge (0.05)",
+    )
+    p.add_argument(
         "--upsample",
         type=_positive(int),
         default=1,
@@ -140,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
             rel_depth=args.rel_depth,
             min_views=args.min_views,
             max_sources=args.max_sources,
+            edge_rel=args.edge_rel,
         )
         depths, confs, mstats = mmp_aggregate(cameras, levels, scene.pairs, mmp_opt)
         for k in sorted({s.level for s in mstats}, reverse=True):

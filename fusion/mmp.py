@@ -13,7 +13,7 @@ API::
 * ``pairs`` -- source ids per reference, best first (``options.max_sources`` caps).
 
 From the coarsest level to the finest, level k+1 (already refined) fills level k:
-a level-k pixel is replaced by its level-(k+1) pixel when
+a level-k pixel takes the (upsampled) level-(k+1) depth and confidence when
 
 * level k's confidence < ``eps_low`` (or its depth/confidence is not finite), and
 * level k+1's confidence > ``eps_high``, and
@@ -99,10 +99,10 @@ class _Upsampling:
         """Values for level-k pixels from their accepted coarse neighbours.
 
         A pixel is filled only when every neighbour that carries weight was accepted
-        and their depths differ by at most ``edge_rel`` (relative; more is taken for a
-        depth edge); the value is then bilinear. At a depth edge the pixel's own surface is unknown -- any
-        coarse value might belong to the other side -- so it is left alone.
-        Returns (depths, confs, taken mask).
+        and their depths differ by at most ``edge_rel`` (relative; more is taken for
+        a depth edge); the value is then bilinear. At a depth edge the pixel's own
+        surface is unknown -- any coarse value might belong to the other side -- so
+        it is left alone. Returns (depths, confs, taken mask).
         """
         used = wts > 0
         d4 = cd.ravel()[idx]
@@ -119,8 +119,8 @@ class _Upsampling:
 
 @dataclass
 class MMPViewStats:
-    """``candidates``: level-k pixels with low confidence under a confident level-(k+1)
-    pixel; ``replaced``: those whose level-(k+1) depth passed the geometric check."""
+    """``candidates``: level-k holes whose level-(k+1) neighbours are all confident;
+    ``replaced``: those filled (neighbours passed the check, no depth edge)."""
 
     level: int
     view: int
