@@ -20,7 +20,7 @@ from pvamvs.runtime.errors import InputError
 from .layouts import FEATURE_STRIDE, prepare_folder, write_dtu_cameras, write_dtu_scan, write_list, write_mvsnet_scene
 from .pairs import pair_lists, view_scores
 from .rigs import arc_rig
-from .scene import _RIG, RenderedScene, depth_range, render_scene, with_range
+from .scene import RIG_STREAM, RenderedScene, depth_range, render_scene, with_range
 
 
 def generate_scene(
@@ -108,7 +108,7 @@ def generate_dtu_layout(
     if w % FEATURE_STRIDE or h % FEATURE_STRIDE:
         raise InputError(out_root, f"DTU layout needs sizes divisible by {FEATURE_STRIDE}, got {w}x{h}")
     prepare_folder(out_root, overwrite)
-    rig = arc_rig(np.random.default_rng([rig_seed, _RIG]), n_views, (w, h))
+    rig = arc_rig(np.random.default_rng([rig_seed, RIG_STREAM]), n_views, (w, h))
     scenes = []
     for seed in seeds:
         scene = render_scene(seed, n_views, size, rig, mix, depth_num, heterogeneity, True, n_lights, ss)

@@ -180,7 +180,6 @@ def shade(
         spec_k[sel] = prim.specular
         shin[sel] = prim.shininess
     view = -dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-    # Surfaces facing away (box interiors never show, but grazing ground can) shade as backlit.
     if lit_per_ray is None:
         lit_all = np.ones(m, np.float32)
         lit_all[hit] = _lit(scene, points[hit], normal[hit], scene.light_dir)

@@ -18,7 +18,7 @@ from .render import random_look, render_view
 from .rigs import RIGS, Rig, make_rig
 
 # Purposes of the random streams (the second element of each stream's key).
-_SCENE, _VIEW, _RIG = 0, 1, 2
+SCENE_STREAM, VIEW_STREAM, RIG_STREAM = 0, 1, 2
 
 
 @dataclass
@@ -85,18 +85,18 @@ def render_scene(
         raise ValueError(f"image size {w}x{h} is too small")
     if n_views < 2:
         raise ValueError(f"a scene needs at least 2 views, got {n_views}")
-    rng = np.random.default_rng([seed, _SCENE])
+    rng = np.random.default_rng([seed, SCENE_STREAM])
     if isinstance(rig, str):
         if rig not in RIGS:
             raise ValueError(f"unknown rig {rig!r} (choose from {', '.join(RIGS)})")
-        rig_obj = make_rig(rig, np.random.default_rng([seed, _RIG]), n_views, (w, h))
+        rig_obj = make_rig(rig, np.random.default_rng([seed, RIG_STREAM]), n_views, (w, h))
     else:
         rig_obj = rig
         n_views = len(rig.cameras)
     content = compose_scene(rng, rig_obj, MIXES[mix])
     depths, images = [], []
     for i, cam in enumerate(rig_obj.cameras):
-        vrng = np.random.default_rng([seed, _VIEW, i])
+        vrng = np.random.default_rng([seed, VIEW_STREAM, i])
         looks = [random_look(vrng, heterogeneity, noise) for _ in range(n_lights)]
         depth, imgs = render_view(content, cam, (w, h), looks, vrng, ss)
         depths.append(depth)
