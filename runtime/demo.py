@@ -107,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
     if os.path.exists(os.path.join(out, "summary.json")) and not args.overwrite:
         raise InputError(out, "an earlier demo is there; pass --overwrite or choose another -o")
     print(f"pva-demo: generating scene seed {args.seed}: {args.views} views at {size[0]}x{size[1]}", file=sys.stderr)
-    generate_scene(scene_dir, args.seed, n_views=args.views, size=size, mix="demo", overwrite=True)
+    # The cam files' range is split into the model's D intervals, so either sampling covers it.
+    generate_scene(scene_dir, args.seed, n_views=args.views, size=size, mix="demo", depth_num=model.info.depths[0], overwrite=True)
     t_gen = time.perf_counter() - t0
     scene = load_scene(scene_dir)
     print(f"pva-demo: model {model.path}: {model.info.arch}, N={model.views}, D={','.join(map(str, model.info.depths))}; provider {model.provider}", file=sys.stderr)
