@@ -15,7 +15,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pva-infer", description="Depth and confidence maps for every view of a calibrated scene (no PyTorch).")
     p.add_argument("scene", help="scene folder: MVSNet (images/, cams/, pair.txt), COLMAP (sparse/ + images/) or Middlebury (*_par.txt)")
     p.add_argument("--format", choices=["mvsnet", "colmap", "middlebury"], help="scene layout (default: detected)")
-    p.add_argument("--onnx", required=True, help="model exported by pva-export")
+    p.add_argument("--onnx", help="model exported by pva-export (default: the bundled model)")
     p.add_argument("-o", "--output", help="output folder (default: ./<scene name>-pva)")
     p.add_argument("--levels", type=int, default=3, help="pyramid levels, downsampling 2, aggregated by MMP (default 3)")
     p.add_argument("--depth-sampling", choices=["linear", "inverse"], help="hypothesis sampling (default: the model's)")
@@ -57,8 +57,10 @@ def run(args: argparse.Namespace) -> int:
     if args.max_size is not None and args.max_size < 32:
         raise InputError(None, f"--max-size must be at least 32, got {args.max_size}")
     t0 = time.perf_counter()
-    model = DepthModel(args.onnx, provider=args.provider, threads=args.threads)
-    print(f"pva-infer: model {args.onnx}: {model.info.arch}, N={model.views}, D={','.join(map(str, model.info.depths))}; provider {model.provider}", file=sys.stderr)
+    from .bundled import bundled_model_path
+
+    model = DepthModel(args.onnx or bundled_model_path(), provider=args.provider, threads=args.threads)
+    print(f"pva-infer: model {model.path}: {model.info.arch}, N={model.views}, D={','.join(map(str, model.info.depths))}; provider {model.provider}", file=sys.stderr)
     scene = load_scene(
         args.scene,
         args.format,

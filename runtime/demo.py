@@ -13,22 +13,15 @@ import json
 import os
 import sys
 import time
-from importlib import resources
 
 import numpy as np
 
+from .bundled import bundled_model_path
 from .cli_support import add_debug_flag, run_cli
 from .errors import InputError
 
 DEMO_SEED = 100100  # seeds >= 100000 are never used for training (training/README.md)
 TAU_FRACTION = 0.005
-
-
-def bundled_model_path() -> str:
-    path = resources.files("pvamvs.runtime") / "data" / "default.onnx"
-    if not path.is_file():
-        raise InputError(str(path), "no bundled model in this installation")
-    return str(path)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -14,6 +14,16 @@ outputs
 ``P = [[K_f @ [R|t]], [0 0 0 1]]`` with ``K_f`` the image K whose first two rows
 are divided by 4 (feature resolution). H and W must be multiples of 32.
 
+Format 2 adds a feature cache, so that a scene computes each image's features
+once per level rather than once per reference view that uses it; a caller that
+feeds only the four inputs above gets format 1's behaviour:
+
+inputs (optional: both have defaults, "nothing cached")
+  ``cached_features`` float32 [B, N, 32, H/4, W/4]  features of views computed before
+  ``feature_given``   bool [N]                       which of them to use (others are computed)
+output
+  ``features``        float32 [B, N, 32, H/4, W/4]  every view's features, as used
+
 metadata_props: ``pva.arch``, ``pva.views``, ``pva.depths`` (comma-separated,
 level 0 first), ``pva.cost_sign``, ``pva.depth_sampling``, ``pva.format``,
 ``pva.source_sha256``.
@@ -22,9 +32,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # the newest format this runtime reads (it reads 1 and 2)
+FEATURE_CACHE_FORMAT = 2
 INPUTS = ("images", "src_rot", "src_trans", "depth_values")
 OUTPUTS = ("depth", "confidence")
+# format 2: optional feature-cache inputs (with defaults) and an extra output
+CACHED_FEATURES = "cached_features"
+FEATURE_GIVEN = "feature_given"
+FEATURES = "features"
 FEATURE_STRIDE = 4
 SIZE_MULTIPLE = 32
 REQUIRED_KEYS = ("pva.arch", "pva.views", "pva.depths", "pva.cost_sign", "pva.depth_sampling", "pva.format")

@@ -1,7 +1,9 @@
 """Load an exported model once and run it on NumPy arrays (no torch)."""
 from __future__ import annotations
 
+import hashlib
 import os
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -9,7 +11,17 @@ import onnxruntime as ort
 
 from .camera import Camera, relative_projection
 from .errors import InputError
-from .model_io import FEATURE_STRIDE, INPUTS, OUTPUTS, SIZE_MULTIPLE, ModelInfo
+from .model_io import (
+    CACHED_FEATURES,
+    FEATURE_CACHE_FORMAT,
+    FEATURE_GIVEN,
+    FEATURE_STRIDE,
+    FEATURES,
+    INPUTS,
+    OUTPUTS,
+    SIZE_MULTIPLE,
+    ModelInfo,
+)
 
 PROVIDERS = {
     "cpu": "CPUExecutionProvider",
@@ -43,9 +55,17 @@ class DepthModel:
 
     >>> model = DepthModel("model.onnx")
     >>> result = model.infer(images, cameras, depth_values)   # one reference view
+
+    With a format-2 model, :meth:`infer` keeps the features of the last
+    ``feature_cache`` images it saw (keyed by their pixel content) and feeds
+    them back instead of recomputing them: over a scene, each image's features
+    are computed once per level, not once per reference view using it. The
+    results agree with uncached runs to float rounding (~1e-6: the cached
+    values are the graph's own, computed in another batch).
+    ``feature_cache=0`` turns this off.
     """
 
-    def __init__(self, path: str | os.PathLike, provider: str = "auto", threads: int = 0):
+    def __init__(self, path: str | os.PathLike, provider: str = "auto", threads: int = 0, feature_cache: int = 32):
         self.path = os.fspath(path)
         if not os.path.isfile(self.path):
             raise InputError(self.path, "no such model file")
@@ -69,9 +89,17 @@ class DepthModel:
             raise InputError(self.path, str(e)) from None
         names_in = [i.name for i in self.session.get_inputs()]
         names_out = [o.name for o in self.session.get_outputs()]
-        if names_in != list(INPUTS) or not set(OUTPUTS) <= set(names_out):
+        if names_in[: len(INPUTS)] != list(INPUTS) or not set(OUTPUTS) <= set(names_out):
             raise InputError(self.path, f"unexpected graph signature: inputs {names_in}, outputs {names_out}")
         self.provider = self.session.get_providers()[0]
+        optional = {i.name for i in self.session.get_overridable_initializers()}
+        self.caches_features = (
+            self.info.format >= FEATURE_CACHE_FORMAT and feature_cache > 0
+            and {CACHED_FEATURES, FEATURE_GIVEN} <= optional | set(names_in) and FEATURES in names_out
+        )
+        self.feature_cache_size = feature_cache
+        self._features: OrderedDict[bytes, np.ndarray] = OrderedDict()
+        self.feature_stats = {"computed": 0, "reused": 0}
 
     @property
     def views(self) -> int:
@@ -86,6 +114,36 @@ class DepthModel:
             "depth_values": np.ascontiguousarray(depth_values, dtype=np.float32),
         }
         depth, conf = self.session.run(list(OUTPUTS), feeds)
+        return depth, conf
+
+    def _run_cached(self, batch: np.ndarray, rot: np.ndarray, trans: np.ndarray, depth_values: np.ndarray, images: list[np.ndarray]):
+        """:meth:`run` for one reference, feeding back the features of images seen before."""
+        keys = [_image_key(im) for im in images]
+        given = np.array([k in self._features for k in keys])
+        feeds = {
+            "images": np.ascontiguousarray(batch, dtype=np.float32),
+            "src_rot": np.ascontiguousarray(rot, dtype=np.float32),
+            "src_trans": np.ascontiguousarray(trans, dtype=np.float32),
+            "depth_values": np.ascontiguousarray(depth_values, dtype=np.float32),
+        }
+        if given.any():
+            shape = next(self._features[k].shape for k, g in zip(keys, given) if g)
+            cached = np.zeros((1, len(keys), *shape), dtype=np.float32)
+            for i, (k, g) in enumerate(zip(keys, given)):
+                if g:
+                    cached[0, i] = self._features[k]
+                    self._features.move_to_end(k)
+            feeds[CACHED_FEATURES] = cached
+            feeds[FEATURE_GIVEN] = given
+        depth, conf, feats = self.session.run([*OUTPUTS, FEATURES], feeds)
+        for i, (k, g) in enumerate(zip(keys, given)):
+            if not g:
+                self._features[k] = feats[0, i].copy()
+                self._features.move_to_end(k)
+        while len(self._features) > self.feature_cache_size:
+            self._features.popitem(last=False)
+        self.feature_stats["reused"] += int(given.sum())
+        self.feature_stats["computed"] += int((~given).sum())
         return depth, conf
 
     def infer(self, images: list[np.ndarray], cameras: list[Camera], depth_values: np.ndarray) -> DepthResult:
@@ -108,10 +166,20 @@ class DepthModel:
         feat_cams = [c.scaled(1.0 / FEATURE_STRIDE) for c in cameras]
         rel = [relative_projection(feat_cams[0], c) for c in feat_cams[1:]]
         batch = np.stack([im.transpose(2, 0, 1) for im in images])[None]
-        depth, conf = self.run(
+        args = (
             batch,
             np.stack([r for r, _ in rel])[None],
             np.stack([t for _, t in rel])[None],
             np.asarray(depth_values, dtype=np.float32)[None],
         )
+        depth, conf = self._run_cached(*args, images) if self.caches_features else self.run(*args)
         return DepthResult(depth[0], conf[0], feat_cams[0])
+
+
+def _image_key(image: np.ndarray) -> bytes:
+    """Identity of an image by content (shape, dtype and pixels)."""
+    a = np.ascontiguousarray(image)
+    h = hashlib.blake2b(digest_size=16)
+    h.update(repr((a.shape, a.dtype.str)).encode())
+    h.update(memoryview(a).cast("B"))
+    return h.digest()

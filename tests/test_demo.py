@@ -8,7 +8,7 @@ import torch
 
 from pvamvs.models import ModelConfig, build_model
 from pvamvs.models.checkpoint import save_checkpoint
-from pvamvs.runtime.demo import bundled_model_path
+from pvamvs.runtime.bundled import bundled_model_path
 from pvamvs.runtime.errors import InputError
 
 from conftest import run_cmd
