@@ -7,10 +7,7 @@ scaled camera.
 
 ``upsample_bilinear(a, factor) -> float32 [H*f, W*f]``
     Bilinear, edges replicated; NaN spreads to the pixels it touches.
-``nearest_index(n_fine, n_coarse) -> int [n_fine]``
-    For each fine index ``i``, the coarse index ``floor(i * n_coarse / n_fine)``.
-``upsample_nearest(a, shape) -> [h, w]``
-    Each fine pixel takes its coarse pixel's value (no blending across depth edges).
+(MMP's edge-aware upsampling lives in ``mmp``.)
 """
 from __future__ import annotations
 
@@ -26,13 +23,3 @@ def upsample_bilinear(a: np.ndarray, factor: int) -> np.ndarray:
     ys = (np.arange(h * factor, dtype=np.float64) / factor).astype(np.float32)
     mx, my = np.meshgrid(xs, ys)
     return cv2.remap(np.ascontiguousarray(a, dtype=np.float32), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-
-
-def nearest_index(n_fine: int, n_coarse: int) -> np.ndarray:
-    return np.minimum(np.arange(n_fine, dtype=np.int64) * n_coarse // n_fine, n_coarse - 1)
-
-
-def upsample_nearest(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    iy = nearest_index(shape[0], a.shape[0])
-    ix = nearest_index(shape[1], a.shape[1])
-    return a[iy[:, None], ix[None, :]]
