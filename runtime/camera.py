@@ -1,7 +1,7 @@
 """Pinhole cameras and the projection algebra the network is fed with."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

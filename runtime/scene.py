@@ -1,7 +1,6 @@
 """A calibrated scene: views (image file + camera) and each view's ranked sources."""
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np

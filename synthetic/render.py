@@ -23,7 +23,7 @@ import numpy as np
 from pvamvs.runtime.camera import Camera
 
 from .composition import SceneContent
-from .primitives import Ground, Room
+from .primitives import Ground
 
 SHADOW_EPS = 1e-4
 

@@ -1,6 +1,5 @@
 """Bad input fails cleanly: one line '<cmd>: error: <path>: <problem>', exit 2,
 no traceback, no partial output. Also the inputs that must be accepted."""
-import shutil
 
 import cv2
 import numpy as np

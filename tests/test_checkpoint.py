@@ -1,6 +1,5 @@
 """Checkpoint import: every accepted form, arch detection, and clean refusals."""
 import os
-import pickle
 
 import pytest
 import torch

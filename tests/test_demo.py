@@ -1,7 +1,5 @@
 """pva-demo: the whole torch-free pipeline on a generated scene, scored against its ground truth."""
 import json
-import subprocess
-import sys
 
 import pytest
 import torch

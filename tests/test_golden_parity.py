@@ -3,7 +3,6 @@
 Skips when ../shared (the golden outputs of PVA-MVSNet and MVSNet_pytorch) is absent.
 """
 import numpy as np
-import pytest
 
 from pvamvs.runtime.pfm import read_pfm
 

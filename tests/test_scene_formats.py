@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from pvamvs.runtime.colmap_format import read_colmap_scene
-from pvamvs.runtime.depth_range import assign_depth_ranges, range_from_bbox
+from pvamvs.runtime.depth_range import range_from_bbox
 from pvamvs.runtime.errors import InputError
-from pvamvs.runtime.middlebury_format import read_middlebury_scene, read_par_file
+from pvamvs.runtime.middlebury_format import read_par_file
 from pvamvs.runtime.mvsnet_format import read_pair_file
 from pvamvs.runtime.pyramid import base_image
 from pvamvs.runtime.scene_loader import detect_format, load_scene

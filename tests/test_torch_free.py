@@ -6,7 +6,6 @@ exported beforehand in this (torch) environment.
 """
 import os
 import subprocess
-import sys
 import venv
 
 import numpy as np
