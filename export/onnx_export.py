@@ -6,6 +6,7 @@ Standard opset-17 ops only (GridSample needs >= 16), weights inside the file.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import os
@@ -15,9 +16,19 @@ import numpy as np
 import onnx
 import torch
 
+from pvamvs.models.layers import FORMULATIONS, export_formulation
 from pvamvs.models.network import DepthNet
 from pvamvs.runtime.atomic import atomic_path
-from pvamvs.runtime.model_io import FORMAT_VERSION, INPUTS, OUTPUTS, SIZE_MULTIPLE, ModelInfo
+from pvamvs.runtime.model_io import (
+    CACHED_FEATURES,
+    FEATURE_CACHE_FORMAT,
+    FEATURE_GIVEN,
+    FEATURES,
+    INPUTS,
+    OUTPUTS,
+    SIZE_MULTIPLE,
+    ModelInfo,
+)
 
 OPSET = 17
 
@@ -32,6 +43,64 @@ class _Graph(torch.nn.Module):
     def forward(self, images, src_rot, src_trans, depth_values):
         out = self.net(images, src_rot, src_trans, depth_values)
         return out["depth"], out["confidence"]
+
+
+class _CachedGraph(torch.nn.Module):
+    """The format-2 signature: the four inputs plus the feature cache, and the features out."""
+
+    def __init__(self, net: DepthNet):
+        super().__init__()
+        self.net = net
+
+    def forward(self, images, src_rot, src_trans, depth_values, cached_features, feature_given):
+        out = self.net.forward_cached(images, src_rot, src_trans, depth_values, cached_features, feature_given)
+        return out["depth"], out["confidence"], out["features"]
+
+
+def _trace(module: torch.nn.Module, args: tuple, input_names: list[str], output_names: list[str], dynamic: dict) -> onnx.ModelProto:
+    buf = io.BytesIO()
+    # The wrapper must be in eval mode too: the exporter restores the
+    # wrapper's mode afterwards, recursively, which would put BatchNorm
+    # layers of ``net`` back into training mode.
+    torch.onnx.export(
+        module.eval(),
+        args,
+        buf,
+        input_names=input_names,
+        output_names=output_names,
+        dynamic_axes={k: v for k, v in dynamic.items() if k in input_names + output_names},
+        opset_version=OPSET,
+        dynamo=False,
+        do_constant_folding=True,
+    )
+    return onnx.load_from_string(buf.getvalue())
+
+
+def with_torch_reshape(model: onnx.ModelProto) -> onnx.ModelProto:
+    """Give every Reshape torch's meaning of a 0 in the shape (a 0-sized
+    dimension, ``allowzero=1``) rather than ONNX's default (copy the input's):
+    the format-2 graph reshapes a batch of M views, and M can be 0."""
+    from onnx import helper
+
+    for node in model.graph.node:
+        if node.op_type == "Reshape":
+            kept = [a for a in node.attribute if a.name != "allowzero"]
+            del node.attribute[:]
+            node.attribute.extend(kept + [helper.make_attribute("allowzero", 1)])
+    return model
+
+
+def with_input_defaults(model: onnx.ModelProto, defaults: dict[str, np.ndarray]) -> onnx.ModelProto:
+    """Give graph inputs default values (initializers of the same name), which
+    makes them optional: a caller that does not feed them gets the default."""
+    from onnx import numpy_helper
+
+    names = {i.name for i in model.graph.input}
+    for name, value in defaults.items():
+        if name not in names:
+            raise RuntimeError(f"the traced graph has no input {name}")
+        model.graph.initializer.append(numpy_helper.from_array(value, name))
+    return model
 
 
 def sha256_of(path: str | os.PathLike) -> str:
@@ -70,6 +139,14 @@ def example_inputs(views: int, depth: int, height: int, width: int, seed: int = 
         "src_trans": np.asarray(trans, dtype=np.float32)[None],
         "depth_values": depth_values,
     }
+
+
+@contextlib.contextmanager
+def _restore(obj, attr: str, value):
+    try:
+        yield
+    finally:
+        setattr(obj, attr, value)
 
 
 @dataclass
@@ -118,7 +195,9 @@ def verify_against_torch(net: DepthNet, onnx_bytes: bytes, views: int, depth: in
     import onnxruntime as ort
 
     feeds = example_inputs(views, depth, height, width, seed=1)
-    sess = ort.InferenceSession(onnx_bytes, providers=["CPUExecutionProvider"])
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3  # not the notice that the feature-cache inputs have defaults
+    sess = ort.InferenceSession(onnx_bytes, opts, providers=["CPUExecutionProvider"])
     ort_out = sess.run(list(OUTPUTS), feeds)
     with torch.no_grad():
         out = net(*(torch.from_numpy(feeds[k]) for k in INPUTS))
@@ -132,11 +211,18 @@ def export_onnx(
     depths: tuple[int, ...],
     source_sha256: str = "",
     verify_size: tuple[int, int] = (96, 128),
+    formulation: str = "planes",
 ) -> tuple[ModelInfo, list[Verification]]:
     """Trace, annotate, check, verify against torch on every distinct D, write atomically.
 
+    ``formulation``: "planes" (default; the inference formulation of
+    :meth:`DepthNet.forward_planes`: chunked cost volume, 2D-conv 3D layers,
+    fast warping) or "reference" (the training graph as is). Either way the
+    file is verified against torch's training formulation.
     Raises RuntimeError when onnxruntime and torch disagree beyond tolerance.
     """
+    if formulation not in FORMULATIONS:
+        raise ValueError(f"unknown formulation {formulation!r} (choose from {', '.join(FORMULATIONS)})")
     if views < 2:
         raise ValueError(f"views must be >= 2, got {views}")
     for d in depths:
@@ -144,7 +230,7 @@ def export_onnx(
             raise ValueError(f"depth plane counts must be positive multiples of 8, got {d}")
     net = net.eval()
     cfg = net.config
-    info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, FORMAT_VERSION, source_sha256)
+    info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, 1, source_sha256)
 
     trace_h, trace_w = 128, 160
     feeds = example_inputs(views, depths[0], trace_h, trace_w)
@@ -158,29 +244,31 @@ def export_onnx(
     }
     if len(set(depths)) > 1:
         dynamic["depth_values"][1] = "D"
-    buf = io.BytesIO()
-    # The wrapper must be in eval mode too: the exporter restores the
-    # wrapper's mode afterwards, recursively, which would put BatchNorm
-    # layers of ``net`` back into training mode.
-    graph = _Graph(net).eval()
-    with torch.no_grad():
-        torch.onnx.export(
-            graph,
-            tuple(torch.from_numpy(feeds[k]) for k in INPUTS),
-            buf,
-            input_names=list(INPUTS),
-            output_names=list(OUTPUTS),
-            dynamic_axes=dynamic,
-            opset_version=OPSET,
-            dynamo=False,
-            do_constant_folding=True,
-        )
-    model = onnx.load_from_string(buf.getvalue())
+    net.static_depth = depths[0] if len(set(depths)) == 1 else None
+    with torch.no_grad(), _restore(net, "static_depth", None), export_formulation(formulation):
+        args = tuple(torch.from_numpy(feeds[k]) for k in INPUTS)
+        if formulation == "reference":
+            model = _trace(_Graph(net), args, list(INPUTS), list(OUTPUTS), dynamic)
+        else:
+            feats = net.features(args[0])
+            # Trace with some views cached and some not, so both paths carry data.
+            given = torch.zeros(views, dtype=torch.bool)
+            given[1::2] = True
+            names_in = list(INPUTS) + [CACHED_FEATURES, FEATURE_GIVEN]
+            dynamic[CACHED_FEATURES] = {0: "B", 3: "H/4", 4: "W/4"}
+            dynamic[FEATURES] = {0: "B", 3: "H/4", 4: "W/4"}
+            model = _trace(_CachedGraph(net), args + (feats, given), names_in, list(OUTPUTS) + [FEATURES], dynamic)
+            model = with_torch_reshape(model)
+            model = with_input_defaults(model, {
+                CACHED_FEATURES: np.zeros((1, views, feats.shape[2], 1, 1), np.float32),
+                FEATURE_GIVEN: np.zeros(views, bool),
+            })
+            info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, FEATURE_CACHE_FORMAT, source_sha256)
     model.doc_string = (
         f"pvamvsnet {cfg.arch}: N={views} views, D={','.join(map(str, depths))} per level; "
         "inputs images/src_rot/src_trans/depth_values, outputs depth/confidence (see README)"
     )
-    for key, value in info.to_metadata().items():
+    for key, value in {**info.to_metadata(), "pva.graph": formulation}.items():
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
     onnx.checker.check_model(model, full_check=True)

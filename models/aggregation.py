@@ -74,6 +74,15 @@ class GatedAggregation(nn.Module):
         self.volumegate = gate
         self.squared = squared
 
+    @property
+    def depth_local(self) -> bool:
+        """True when plane d of the result depends on plane d of the inputs only
+        (so the volume can be built in depth chunks): the released gate with
+        BatchNorm (eval mode). GroupNorm statistics and the pixel gate's
+        depth max-pool span all planes."""
+        gate = self.volumegate
+        return isinstance(gate, ReleasedVoxelGate) and not any(isinstance(m, nn.GroupNorm) for m in gate.modules())
+
     def forward(self, ref: torch.Tensor, num_src: int, warp: Warp) -> torch.Tensor:
         ref_volume = ref.unsqueeze(2)
         total = None
@@ -88,6 +97,8 @@ class GatedAggregation(nn.Module):
 
 class VarianceAggregation(nn.Module):
     """MVSNet's variance over the reference and all sources."""
+
+    depth_local = True
 
     def forward(self, ref: torch.Tensor, num_src: int, warp: Warp) -> torch.Tensor:
         ref_volume = ref.unsqueeze(2)

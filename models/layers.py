@@ -5,9 +5,39 @@ MVSNet_pytorch code so that their checkpoints load without key renaming.
 """
 from __future__ import annotations
 
+import contextlib
+
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+# Which graph DepthNet traces: "reference" (the training formulation, one
+# [B,C,D,H,W] volume) or "planes" (the inference formulation: depth-major
+# tensors, 3D convs as 2D convs, the cost volume built in depth chunks).
+# Set by :func:`export_formulation`; an ONNX export without it gets "planes".
+_FORMULATION: str | None = None
+FORMULATIONS = ("reference", "planes")
+
+
+@contextlib.contextmanager
+def export_formulation(kind: str | None):
+    """Trace (or run eagerly, for tests) with the given formulation."""
+    global _FORMULATION
+    if kind is not None and kind not in FORMULATIONS:
+        raise ValueError(f"unknown formulation {kind!r} (choose from {', '.join(FORMULATIONS)})")
+    old, _FORMULATION = _FORMULATION, kind
+    try:
+        yield
+    finally:
+        _FORMULATION = old
+
+
+def active_formulation() -> str:
+    """"planes" while exporting (unless told otherwise) or inside
+    ``export_formulation("planes")``; "reference" otherwise (training, eager)."""
+    if _FORMULATION is not None:
+        return _FORMULATION
+    return "planes" if torch.onnx.is_in_onnx_export() else "reference"
 
 
 def groups_for(channels: int, group_channels: int = 8) -> int:
@@ -26,10 +56,14 @@ class ExportableGroupNorm(nn.GroupNorm):
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not torch.onnx.is_in_onnx_export():
+        if not (torch.onnx.is_in_onnx_export() or _FORMULATION == "planes"):
             return super().forward(x)
         shape = x.shape
-        g = x.reshape(shape[0], self.num_groups, -1, shape[-1])
+        rows = shape[1] // self.num_groups
+        for size in shape[2:-1]:
+            rows = rows * size
+        # No -1 in the shape: a batch of 0 images (format 2, every view cached) must reshape too.
+        g = x.reshape(shape[0], self.num_groups, rows, shape[-1])
         mean = g.mean(dim=3, keepdim=True).mean(dim=2, keepdim=True)
         centred = g - mean
         var = (centred * centred).mean(dim=3, keepdim=True).mean(dim=2, keepdim=True)
@@ -100,3 +134,147 @@ def deconv3d(cin: int, cout: int, norm: str) -> nn.Sequential:
         norm_layer,
         nn.ReLU(inplace=True),
     )
+
+
+# --- The "planes" formulation of the 3D layers -------------------------------
+#
+# A volume is held depth-major, [B, D, C, H, W], possibly as a list of
+# consecutive depth chunks. A k=3 3D conv is then ONE 2D conv over the B*D
+# planes whose output channels are the three depth taps' partial sums, added
+# with a one-plane shift (neighbouring chunks exchange one plane). onnxruntime
+# runs 2D convs through its blocked-layout (NCHWc) kernels, 2-2.5x faster than
+# its 3D conv; the result equals the 3D conv up to float summation order.
+# Eval mode only: BatchNorm uses its running statistics (folded into the conv).
+
+
+def _taps(x: torch.Tensor, weight: torch.Tensor, taps: int, stride: int = 1, padding: int = 1) -> torch.Tensor:
+    """2D conv of every plane of depth-major x [B, Dk, C, H, W] -> [B, Dk, taps, Co, H', W']."""
+    b, dk = x.shape[0], x.shape[1]
+    y = F.conv2d(x.reshape(b * dk, x.shape[2], x.shape[3], x.shape[4]), weight, stride=stride, padding=padding)
+    return y.reshape(b, dk, taps, y.shape[1] // taps, y.shape[2], y.shape[3])
+
+
+def _zero_plane(t: torch.Tensor) -> torch.Tensor:
+    return torch.zeros_like(t[:, :1])
+
+
+def plane_conv3d(chunks: list[torch.Tensor], weight: torch.Tensor, stride: int = 1) -> list[torch.Tensor]:
+    """``conv3d(x, weight, stride, padding=1)`` (k=3, no bias) of the depth-major
+    volume ``torch.cat(chunks, 1)``, returned as the matching output chunks.
+
+    stride 1: out[d] = T0(x[d-1]) + T1(x[d]) + T2(x[d+1]) with Tk the 2D conv by
+    weight[:, :, k]; all three from one conv with 3*Co output channels.
+    stride 2: planes are paired, (x[2j], x[2j+1]) as 2*C channels, and one conv
+    gives [T1 x[2j] + T2 x[2j+1], T0 x[2j+1]]: out[j] = first[j] + second[j-1].
+    Chunks must then hold an even number of planes.
+    """
+    co = weight.shape[0]
+    if stride == 1:
+        wcat = torch.cat([weight[:, :, 0], weight[:, :, 1], weight[:, :, 2]], 0)
+        ys = [_taps(c, wcat, 3) for c in chunks]
+        out = []
+        for k, y in enumerate(ys):
+            t0, t1, t2 = y[:, :, 0], y[:, :, 1], y[:, :, 2]
+            prev = ys[k - 1][:, -1:, 0] if k > 0 else _zero_plane(t0)
+            nxt = ys[k + 1][:, :1, 2] if k + 1 < len(ys) else _zero_plane(t2)
+            out.append(t1 + torch.cat([prev, t0[:, :-1]], 1) + torch.cat([t2[:, 1:], nxt], 1))
+        return out
+    if stride != 2:
+        raise ValueError("plane_conv3d supports strides 1 and 2")
+    zero = torch.zeros_like(weight[:, :, 0])
+    wpair = torch.cat([torch.cat([weight[:, :, 1], weight[:, :, 2]], 1), torch.cat([zero, weight[:, :, 0]], 1)], 0)
+    ys = []
+    for c in chunks:
+        b, dk, ci, h, w = c.shape
+        pairs = c.reshape(b, dk // 2, 2 * ci, h, w)
+        ys.append(_taps(pairs, wpair, 2, stride=2))
+    out = []
+    for k, y in enumerate(ys):
+        first, second = y[:, :, 0], y[:, :, 1]
+        prev = ys[k - 1][:, -1:, 1] if k > 0 else _zero_plane(second)
+        out.append(first + torch.cat([prev, second[:, :-1]], 1))
+    return out
+
+
+def plane_deconv3d(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """``conv_transpose3d(x, weight, stride=2, padding=1, output_padding=1)``
+    (k=3, no bias) of depth-major x [B, D, Ci, H, W] -> [B, 2D, Co, 2H, 2W].
+
+    Along each axis out[2m] = w1 x[m] and out[2m+1] = w2 x[m] + w0 x[m+1]. In
+    H and W the four output phases come from one 2x2 conv (phase-packed output
+    channels, then pixel_shuffle); in depth the taps are output channel blocks
+    as in :func:`plane_conv3d`.
+    """
+    ci, co = weight.shape[0], weight.shape[1]
+    # phase kernel of tap index k along one axis: (parity, offset) -> tap or None
+    tap = {(0, 0): 1, (0, 1): None, (1, 0): 2, (1, 1): 0}
+    blocks = []
+    for kd in range(3):
+        wk = weight[:, :, kd]  # [Ci, Co, 3, 3]
+        phase = torch.zeros(co, 2, 2, ci, 2, 2, dtype=weight.dtype, device=weight.device)
+        for py in range(2):
+            for px in range(2):
+                for dy in range(2):
+                    for dx in range(2):
+                        ky, kx = tap[(py, dy)], tap[(px, dx)]
+                        if ky is not None and kx is not None:
+                            phase[:, py, px, :, dy, dx] = wk[:, :, ky, kx].t()
+        blocks.append(phase.reshape(co * 4, ci, 2, 2))
+    wcat = torch.cat(blocks, 0)  # [3 * 4Co, Ci, 2, 2], channel = (kd, co, py, px)
+    b, d, _, h, w = x.shape
+    xp = F.pad(x.reshape(b * d, ci, h, w), (0, 1, 0, 1))
+    y = F.conv2d(xp, wcat).reshape(b, d, 3, co * 4, h, w)
+    even = y[:, :, 1]
+    odd = y[:, :, 2] + torch.cat([y[:, 1:, 0], _zero_plane(y[:, :, 0])], 1)
+    both = torch.stack([even, odd], 2).reshape(b * d * 2, co * 4, h, w)
+    return F.pixel_shuffle(both, 2).reshape(b, d * 2, co, 2 * h, 2 * w)
+
+
+def plane_pointwise(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """A 1x1x1 conv (no bias) of depth-major x [B, D, Ci, H, W]."""
+    b, d = x.shape[0], x.shape[1]
+    y = F.conv2d(x.reshape(b * d, x.shape[2], x.shape[3], x.shape[4]), weight.reshape(weight.shape[0], weight.shape[1], 1, 1))
+    return y.reshape(b, d, y.shape[1], y.shape[2], y.shape[3])
+
+
+def bn_affine(bn: nn.modules.batchnorm._BatchNorm) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eval-mode BatchNorm as ``y = x * scale + shift`` (per channel)."""
+    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    return scale, bn.bias - bn.running_mean * scale
+
+
+def plane_group_norm(x: torch.Tensor, gn: nn.GroupNorm) -> torch.Tensor:
+    """GroupNorm of depth-major x [B, D, C, H, W], with the same two-pass,
+    innermost-first reductions as :class:`ExportableGroupNorm`."""
+    b, d, c, h, w = x.shape
+    g = gn.num_groups
+    xg = x.reshape(b, d, g, c // g, h * w)
+    mean = xg.mean(dim=4, keepdim=True).mean(dim=(1, 3), keepdim=True)
+    centred = xg - mean
+    var = (centred * centred).mean(dim=4, keepdim=True).mean(dim=(1, 3), keepdim=True)
+    y = centred / torch.sqrt(var + gn.eps)
+    if gn.affine:
+        y = y * gn.weight.view(1, 1, g, c // g, 1) + gn.bias.view(1, 1, g, c // g, 1)
+    return y.reshape(b, d, c, h, w)
+
+
+def _norm_relu(x: torch.Tensor, norm: nn.Module) -> torch.Tensor:
+    if isinstance(norm, nn.GroupNorm):
+        return F.relu(plane_group_norm(x, norm))
+    scale, shift = bn_affine(norm)
+    return F.relu(x * scale.view(1, 1, -1, 1, 1) + shift.view(1, 1, -1, 1, 1))
+
+
+def plane_block(block: nn.Module, chunks: list[torch.Tensor]) -> torch.Tensor:
+    """A ConvGnReLU3D / ConvBnReLU3D (k=3, pad 1) or :func:`deconv3d` block on
+    a depth-major volume (given as chunks); returns the whole output volume."""
+    if isinstance(block, nn.Sequential):  # deconv3d: ConvTranspose3d, norm, ReLU
+        x = chunks[0] if len(chunks) == 1 else torch.cat(chunks, 1)
+        return _norm_relu(plane_deconv3d(x, block[0].weight), block[1])
+    conv = block.conv
+    if conv.kernel_size != (3, 3, 3) or conv.padding != (1, 1, 1) or conv.bias is not None:
+        raise ValueError("plane_block expects k=3, padding=1 convs without bias")
+    norm = block.gn if hasattr(block, "gn") else block.bn
+    parts = plane_conv3d(chunks, conv.weight, conv.stride[0])
+    x = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
+    return _norm_relu(x, norm)

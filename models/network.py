@@ -9,8 +9,14 @@ from .aggregation import GatedAggregation, PixelGate, ReleasedVoxelGate, Varianc
 from .config import ModelConfig
 from .features import FeatureNet, UNetDS2GN
 from .heads import photometric_confidence, soft_argmin
+from .layers import active_formulation
 from .regularization import CostRegNet, RegNetUS0GN
-from .warping import warp_features
+from .warping import sweep_grid, warp_features, warp_planes
+
+# Depth planes per chunk of the "planes" formulation's cost volume: small
+# enough that a chunk's warped features stay in cache, large enough that the
+# graph stays small (D / PLANE_CHUNK chunks).
+PLANE_CHUNK = 8
 
 
 class DepthNet(nn.Module):
@@ -29,6 +35,9 @@ class DepthNet(nn.Module):
     def __init__(self, config: ModelConfig):
         super().__init__()
         self.config = config
+        # Set by the exporter while it traces a graph whose D is fixed.
+        self.static_depth: int | None = None
+        self.plane_chunk = PLANE_CHUNK
         if config.arch == "mvsnet":
             self.feature = FeatureNet()
             self.cost_regularization = CostRegNet()
@@ -53,6 +62,8 @@ class DepthNet(nn.Module):
         return f.reshape(b, n, *f.shape[1:])
 
     def forward(self, images, src_rot, src_trans, depth_values) -> dict[str, torch.Tensor]:
+        if active_formulation() == "planes":
+            return self.forward_planes(images, src_rot, src_trans, depth_values)
         feats = self.features(images)
         ref = feats[:, 0]
         num_src = feats.shape[1] - 1
@@ -68,6 +79,75 @@ class DepthNet(nn.Module):
             "confidence": photometric_confidence(prob),
             "prob": prob,
         }
+
+    def forward_planes(self, images, src_rot, src_trans, depth_values, chunk: int | None = None, features=None) -> dict[str, torch.Tensor]:
+        """The inference formulation of :meth:`forward` (what ``pva-export`` traces).
+
+        Same function, same weights, eval mode only; differs from ``forward``
+        by float rounding (~1e-6 relative). The cost volume is built and fed to
+        the regulariser's first convs in chunks of ``chunk`` depth planes
+        (when the aggregation is depth-local and D is known at trace time), so
+        neither the N-1 warped volumes nor the full 32-channel cost volume is
+        ever held; volumes are depth-major and 3D convs run as 2D convs
+        (:mod:`pvamvs.models.layers`); warping uses ``grid_sample``'s fast
+        ``align_corners=False`` path (:func:`pvamvs.models.warping.sweep_grid`).
+        ``features`` [B, N, C, H/4, W/4], when given, replaces ``self.features(images)``.
+        """
+        if self.training:
+            raise RuntimeError("the planes formulation is for inference: call .eval() first")
+        feats = self.features(images) if features is None else features
+        b, n, c, h, w = feats.shape
+        ref = feats[:, 0]
+        num_src = n - 1
+        # D is a Python int in eager mode; while tracing it is a traced size,
+        # and only the exporter knows whether it is fixed (one D for all levels).
+        d = self.static_depth if torch.jit.is_tracing() else depth_values.shape[1]
+        step = chunk or self.plane_chunk
+        if isinstance(d, int) and self.aggregation.depth_local:
+            bounds = [(k, min(k + step, d)) for k in range(0, d, step)]
+        else:  # one chunk of all planes (a D that varies between levels, or a depth-global gate)
+            bounds = [(0, None)]
+        chunks = []
+        for d0, d1 in bounds:
+            dv = depth_values[:, d0:d1]
+            dk = dv.shape[1]
+            grids = [sweep_grid(src_rot[:, i], src_trans[:, i], dv, h, w, feats) for i in range(num_src)]
+
+            def warp(i: int, dk=dk, grids=grids) -> torch.Tensor:
+                return warp_planes(feats[:, i + 1], grids[i]).view(b, c, dk, h, w)
+
+            volume = self.aggregation(ref, num_src, warp)  # [B, C, Dk, h, w]
+            chunks.append(volume.transpose(1, 2))  # depth-major [B, Dk, C, h, w]
+        cost = self.cost_regularization.forward_planes(chunks)
+        prob = F.softmax(cost * float(self.config.cost_sign), dim=1)
+        return {
+            "depth": soft_argmin(prob, depth_values),
+            "confidence": photometric_confidence(prob),
+            "prob": prob,
+        }
+
+    def forward_cached(self, images, src_rot, src_trans, depth_values, cached_features, feature_given) -> dict[str, torch.Tensor]:
+        """:meth:`forward_planes` with a feature cache (the format-2 graph).
+
+        Views i with ``feature_given[i]`` take ``cached_features[:, i]``; only the
+        others go through the feature net (as one batch, possibly empty). The
+        output adds ``features`` [B, N, C, H/4, W/4], every view's features as used.
+        """
+        b = images.shape[0]
+        todo = torch.logical_not(feature_given)
+        compute = torch.nonzero(todo).reshape(-1)  # [M]
+        reuse = torch.nonzero(feature_given).reshape(-1)  # [K], M + K = N
+        computed = self.features(images.index_select(1, compute))  # [B, M, C, h, w]
+        c, h, w = computed.shape[2], computed.shape[3], computed.shape[4]
+        # [B, K, C, h, w]; the Expand lets the default (nothing cached, [1, N, C, 1, 1]) pass as [B, 0, C, h, w]
+        cached = cached_features.index_select(1, reuse).expand(b, reuse.shape[0], c, h, w)
+        both = torch.cat([computed, cached], 1)
+        rank_todo = torch.cumsum(todo.to(torch.int64), 0) - 1
+        rank_reuse = torch.cumsum(feature_given.to(torch.int64), 0) - 1
+        feats = both.index_select(1, torch.where(feature_given, rank_reuse + compute.shape[0], rank_todo))
+        out = self.forward_planes(images, src_rot, src_trans, depth_values, features=feats)
+        out["features"] = feats
+        return out
 
     def state_dict_for_checkpoint(self) -> dict:
         """Keys as in the public checkpoints (``volumegate.*``, not ``aggregation.volumegate.*``)."""

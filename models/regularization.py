@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 
-from .layers import ConvBnReLU3D, ConvGnReLU3D, deconv3d
+from .layers import ConvBnReLU3D, ConvGnReLU3D, deconv3d, plane_block, plane_conv3d, plane_pointwise
 
 
 class RegNetUS0GN(nn.Module):
@@ -35,6 +36,18 @@ class RegNetUS0GN(nn.Module):
         y = self.conv11(y) + conv0
         return self.prob(y).squeeze(1)
 
+    def forward_planes(self, chunks: list[torch.Tensor]) -> torch.Tensor:
+        """The same function on a depth-major volume [B, D, C, H, W] given as
+        depth chunks (see :func:`pvamvs.models.layers.plane_conv3d`): logits [B, D, H, W]."""
+        conv0 = plane_block(self.conv0, chunks)
+        conv1 = plane_block(self.conv1, chunks)
+        conv3 = plane_block(self.conv3, [conv1])
+        conv5 = plane_block(self.conv5, [conv3])
+        y = plane_block(self.conv7, [plane_block(self.conv6, [conv5])]) + plane_block(self.conv4, [conv3])
+        y = plane_block(self.conv9, [y]) + plane_block(self.conv2, [conv1])
+        y = plane_block(self.conv11, [y]) + conv0
+        return plane_pointwise(y, self.prob.weight).squeeze(2)
+
 
 class CostRegNet(nn.Module):
     """MVSNet's BatchNorm 3D U-Net with a 3x3x3 probability conv."""
@@ -62,3 +75,15 @@ class CostRegNet(nn.Module):
         y = conv2 + self.conv9(y)
         y = conv0 + self.conv11(y)
         return self.prob(y).squeeze(1)
+
+    def forward_planes(self, chunks: list[torch.Tensor]) -> torch.Tensor:
+        """See :meth:`RegNetUS0GN.forward_planes`."""
+        conv0 = plane_block(self.conv0, chunks)
+        conv2 = plane_block(self.conv2, [plane_block(self.conv1, [conv0])])
+        conv4 = plane_block(self.conv4, [plane_block(self.conv3, [conv2])])
+        y = plane_block(self.conv6, [plane_block(self.conv5, [conv4])])
+        y = conv4 + plane_block(self.conv7, [y])
+        y = conv2 + plane_block(self.conv9, [y])
+        y = conv0 + plane_block(self.conv11, [y])
+        logits = plane_conv3d([y], self.prob.weight)[0] + self.prob.bias.view(1, 1, -1, 1, 1)
+        return logits.squeeze(2)

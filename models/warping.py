@@ -57,3 +57,42 @@ def warp_features(
     grid = torch.stack((gx, gy), dim=3).view(b, d * h, w, 2)
     warped = F.grid_sample(src_fea, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
     return warped.view(b, c, d, h, w)
+
+
+def sweep_grid(rot: torch.Tensor, trans: torch.Tensor, depth_values: torch.Tensor, h: int, w: int, like: torch.Tensor) -> torch.Tensor:
+    """The sampling grid of :func:`warp_features` for the planes ``depth_values``
+    [B, Dk], in ``grid_sample``'s ``align_corners=False`` normalisation: [B, Dk*h, w, 2].
+
+    The pixel coordinate is formed exactly as in :func:`warp_features` (and the
+    public code), then re-expressed for ``align_corners=False``: with zeros
+    padding both conventions sample the same bilinear pixels, and only that one
+    has onnxruntime's fast CPU kernel (a per-pixel plan shared by all channels,
+    6-7x faster). The round trip moves a sample by ~1e-5 pixel at most.
+    """
+    b = rot.shape[0]
+    d = depth_values.shape[1]
+    y = torch.arange(h, dtype=like.dtype, device=like.device)
+    x = torch.arange(w, dtype=like.dtype, device=like.device)
+    yy = y.view(h, 1).expand(h, w).reshape(-1)
+    xx = x.view(1, w).expand(h, w).reshape(-1)
+    xyz = torch.stack((xx, yy, torch.ones_like(xx)))
+    rot_xyz = torch.matmul(rot, xyz)  # [B, 3, HW]
+    proj = rot_xyz.unsqueeze(2) * depth_values.view(b, 1, d, 1) + trans.view(b, 3, 1, 1)
+    z = proj[:, 2:3]
+    z = torch.where(z == 0, z + 1e-4, z)
+    half_w = x[-1] / 2
+    half_h = y[-1] / 2
+    # align_corners=True normalised coordinates, as the reference forms them ...
+    gx = proj[:, 0] / z[:, 0] / half_w - 1
+    gy = proj[:, 1] / z[:, 0] / half_h - 1
+    # ... the pixel they denote, and that pixel for align_corners=False.
+    px = (gx + 1) * half_w
+    py = (gy + 1) * half_h
+    gx = (2 * px + 1) / (x[-1] + 1) - 1
+    gy = (2 * py + 1) / (y[-1] + 1) - 1
+    return torch.stack((gx, gy), dim=3).view(b, d * h, w, 2)
+
+
+def warp_planes(src_fea: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """Sample [B, C, h, w] features on a :func:`sweep_grid` grid: [B, C, Dk*h, w]."""
+    return F.grid_sample(src_fea, grid, mode="bilinear", padding_mode="zeros", align_corners=False)

@@ -50,7 +50,7 @@ def test_exported_graph_is_dynamic_in_h_w_and_equals_torch(own_ckpt, tmp_path):
     sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
     for (h, w), d in (((64, 96), 16), ((160, 64), 8)):
         feeds = example_inputs(3, d, h, w, seed=5)
-        depth, conf = sess.run(None, feeds)
+        depth, conf = sess.run(["depth", "confidence"], feeds)  # format 2 also outputs the features
         with torch.no_grad():
             ref = net(*(torch.from_numpy(feeds[k]) for k in INPUTS))
         assert depth.shape == (1, h // 4, w // 4)
