@@ -50,7 +50,8 @@ def scene_inputs(width: int, height: int, views: int, depth: int, ref: int = 0) 
     from pvamvs.runtime.scene_loader import load_scene
 
     scene = load_scene(TEMPLE)
-    ids = [ref] + scene.pairs[ref][: views - 1]
+    pairs = scene.pairs[ref]
+    ids = [ref] + [pairs[i % len(pairs)] for i in range(views - 1)]  # fewer sources cycle, as pva-infer does
     imgs, cams = [], []
     for v in ids:
         img, cam = resize_to(*base_image(scene.views[v]), width, height)

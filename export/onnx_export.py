@@ -212,13 +212,16 @@ def export_onnx(
     source_sha256: str = "",
     verify_size: tuple[int, int] = (96, 128),
     formulation: str = "planes",
+    feature_cache: bool = True,
 ) -> tuple[ModelInfo, list[Verification]]:
     """Trace, annotate, check, verify against torch on every distinct D, write atomically.
 
     ``formulation``: "planes" (default; the inference formulation of
     :meth:`DepthNet.forward_planes`: chunked cost volume, 2D-conv 3D layers,
     fast warping) or "reference" (the training graph as is). Either way the
-    file is verified against torch's training formulation.
+    file is verified against torch's training formulation. ``feature_cache``
+    (planes only): format 2, with the optional feature-cache inputs and the
+    ``features`` output; without it the file has format 1's exact signature.
     Raises RuntimeError when onnxruntime and torch disagree beyond tolerance.
     """
     if formulation not in FORMULATIONS:
@@ -247,7 +250,7 @@ def export_onnx(
     net.static_depth = depths[0] if len(set(depths)) == 1 else None
     with torch.no_grad(), _restore(net, "static_depth", None), export_formulation(formulation):
         args = tuple(torch.from_numpy(feeds[k]) for k in INPUTS)
-        if formulation == "reference":
+        if formulation == "reference" or not feature_cache:
             model = _trace(_Graph(net), args, list(INPUTS), list(OUTPUTS), dynamic)
         else:
             feats = net.features(args[0])

@@ -26,6 +26,22 @@ from .layers import ExportableGroupNorm, groups_for
 Warp = Callable[[int], torch.Tensor]
 
 
+class _SumSquare(torch.autograd.Function):
+    """``(x * x).sum(dim)``, exported as one ReduceSumSquare (one pass, no x*x tensor)."""
+
+    @staticmethod
+    def forward(ctx, x, dim: int):
+        return (x * x).sum(dim)
+
+    @staticmethod
+    def symbolic(g, x, dim: int):
+        return g.op("ReduceSumSquare", x, axes_i=[dim], keepdims_i=0)
+
+
+def sum_square(x: torch.Tensor, dim: int) -> torch.Tensor:
+    return _SumSquare.apply(x, dim)
+
+
 def _gate_stage(cin: int, norm: str) -> nn.Sequential:
     layer = nn.BatchNorm3d(1) if norm == "bn" else ExportableGroupNorm(1, 1)
     return nn.Sequential(nn.Conv3d(cin, 1, 1, bias=True), layer, nn.ReLU(inplace=True))
@@ -94,6 +110,20 @@ class GatedAggregation(nn.Module):
             total = term if total is None else total + term
         return total / num_src
 
+    def forward_batched(self, ref: torch.Tensor, warped: torch.Tensor, num_src: int) -> tuple[torch.Tensor, float]:
+        """The inference formulation: all ``num_src`` sources at once. ``ref`` [B, C, H, W],
+        ``warped`` [S, B, C, Dk, H, W] -> (``sum_i (1 + w_i) s_i`` [B, C, Dk, H, W], 1/S):
+        the volume is the first times the second, a gain the caller folds into
+        the next (linear) conv."""
+        _, b, c, dk, h, w = warped.shape
+        n_src = num_src
+        s = warped - ref.view(1, b, c, 1, h, w)
+        if self.squared:
+            s = s * s
+        gate = self.volumegate(s.reshape(n_src * b, c, dk, h, w))
+        term = (gate.reshape(n_src, b, 1, gate.shape[2], h, w) + 1) * s
+        return term.sum(0), 1.0 / n_src
+
 
 class VarianceAggregation(nn.Module):
     """MVSNet's variance over the reference and all sources."""
@@ -110,3 +140,12 @@ class VarianceAggregation(nn.Module):
             vsq = vsq + v * v
         n = num_src + 1
         return vsq / n - (vsum / n) ** 2
+
+    def forward_batched(self, ref: torch.Tensor, warped: torch.Tensor, num_src: int) -> tuple[torch.Tensor, float]:
+        """See :meth:`GatedAggregation.forward_batched`: returns
+        (``n * sum v^2 - (sum v)^2``, 1/n^2), whose product is the variance."""
+        n = num_src + 1
+        ref_volume = ref.unsqueeze(2)
+        vsum = warped.sum(0) + ref_volume
+        vsq = sum_square(warped, 0) + ref_volume * ref_volume
+        return vsq * float(n) - vsum * vsum, 1.0 / (n * n)

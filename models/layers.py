@@ -147,10 +147,10 @@ def deconv3d(cin: int, cout: int, norm: str) -> nn.Sequential:
 # Eval mode only: BatchNorm uses its running statistics (folded into the conv).
 
 
-def _taps(x: torch.Tensor, weight: torch.Tensor, taps: int, stride: int = 1, padding: int = 1) -> torch.Tensor:
+def _taps(x: torch.Tensor, weight: torch.Tensor, taps: int, stride: int = 1, padding: int = 1, bias=None) -> torch.Tensor:
     """2D conv of every plane of depth-major x [B, Dk, C, H, W] -> [B, Dk, taps, Co, H', W']."""
     b, dk = x.shape[0], x.shape[1]
-    y = F.conv2d(x.reshape(b * dk, x.shape[2], x.shape[3], x.shape[4]), weight, stride=stride, padding=padding)
+    y = F.conv2d(x.reshape(b * dk, x.shape[2], x.shape[3], x.shape[4]), weight, bias, stride=stride, padding=padding)
     return y.reshape(b, dk, taps, y.shape[1] // taps, y.shape[2], y.shape[3])
 
 
@@ -158,8 +158,8 @@ def _zero_plane(t: torch.Tensor) -> torch.Tensor:
     return torch.zeros_like(t[:, :1])
 
 
-def plane_conv3d(chunks: list[torch.Tensor], weight: torch.Tensor, stride: int = 1) -> list[torch.Tensor]:
-    """``conv3d(x, weight, stride, padding=1)`` (k=3, no bias) of the depth-major
+def plane_conv3d(chunks: list[torch.Tensor], weight: torch.Tensor, stride: int = 1, bias: torch.Tensor | None = None) -> list[torch.Tensor]:
+    """``conv3d(x, weight, bias, stride, padding=1)`` (k=3) of the depth-major
     volume ``torch.cat(chunks, 1)``, returned as the matching output chunks.
 
     stride 1: out[d] = T0(x[d-1]) + T1(x[d]) + T2(x[d+1]) with Tk the 2D conv by
@@ -169,9 +169,11 @@ def plane_conv3d(chunks: list[torch.Tensor], weight: torch.Tensor, stride: int =
     Chunks must then hold an even number of planes.
     """
     co = weight.shape[0]
+    zb = torch.zeros(co, dtype=weight.dtype, device=weight.device)
     if stride == 1:
         wcat = torch.cat([weight[:, :, 0], weight[:, :, 1], weight[:, :, 2]], 0)
-        ys = [_taps(c, wcat, 3) for c in chunks]
+        bcat = None if bias is None else torch.cat([zb, bias, zb])  # on the centre tap: once per output
+        ys = [_taps(c, wcat, 3, bias=bcat) for c in chunks]
         out = []
         for k, y in enumerate(ys):
             t0, t1, t2 = y[:, :, 0], y[:, :, 1], y[:, :, 2]
@@ -183,11 +185,12 @@ def plane_conv3d(chunks: list[torch.Tensor], weight: torch.Tensor, stride: int =
         raise ValueError("plane_conv3d supports strides 1 and 2")
     zero = torch.zeros_like(weight[:, :, 0])
     wpair = torch.cat([torch.cat([weight[:, :, 1], weight[:, :, 2]], 1), torch.cat([zero, weight[:, :, 0]], 1)], 0)
+    bpair = None if bias is None else torch.cat([bias, zb])
     ys = []
     for c in chunks:
         b, dk, ci, h, w = c.shape
         pairs = c.reshape(b, dk // 2, 2 * ci, h, w)
-        ys.append(_taps(pairs, wpair, 2, stride=2))
+        ys.append(_taps(pairs, wpair, 2, stride=2, bias=bpair))
     out = []
     for k, y in enumerate(ys):
         first, second = y[:, :, 0], y[:, :, 1]
@@ -196,9 +199,9 @@ def plane_conv3d(chunks: list[torch.Tensor], weight: torch.Tensor, stride: int =
     return out
 
 
-def plane_deconv3d(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """``conv_transpose3d(x, weight, stride=2, padding=1, output_padding=1)``
-    (k=3, no bias) of depth-major x [B, D, Ci, H, W] -> [B, 2D, Co, 2H, 2W].
+def plane_deconv3d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+    """``conv_transpose3d(x, weight, bias, stride=2, padding=1, output_padding=1)``
+    (k=3) of depth-major x [B, D, Ci, H, W] -> [B, 2D, Co, 2H, 2W].
 
     Along each axis out[2m] = w1 x[m] and out[2m+1] = w2 x[m] + w0 x[m+1]. In
     H and W the four output phases come from one 2x2 conv (phase-packed output
@@ -223,7 +226,11 @@ def plane_deconv3d(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
     wcat = torch.cat(blocks, 0)  # [3 * 4Co, Ci, 2, 2], channel = (kd, co, py, px)
     b, d, _, h, w = x.shape
     xp = F.pad(x.reshape(b * d, ci, h, w), (0, 1, 0, 1))
-    y = F.conv2d(xp, wcat).reshape(b, d, 3, co * 4, h, w)
+    bcat = None
+    if bias is not None:  # on taps 1 (even planes) and 2 (odd planes): once per output
+        b4 = bias.repeat_interleave(4)
+        bcat = torch.cat([torch.zeros_like(b4), b4, b4])
+    y = F.conv2d(xp, wcat, bcat).reshape(b, d, 3, co * 4, h, w)
     even = y[:, :, 1]
     odd = y[:, :, 2] + torch.cat([y[:, 1:, 0], _zero_plane(y[:, :, 0])], 1)
     both = torch.stack([even, odd], 2).reshape(b * d * 2, co * 4, h, w)
@@ -265,16 +272,30 @@ def _norm_relu(x: torch.Tensor, norm: nn.Module) -> torch.Tensor:
     return F.relu(x * scale.view(1, 1, -1, 1, 1) + shift.view(1, 1, -1, 1, 1))
 
 
-def plane_block(block: nn.Module, chunks: list[torch.Tensor]) -> torch.Tensor:
+def plane_block(block: nn.Module, chunks: list[torch.Tensor], gain: float = 1.0) -> torch.Tensor:
     """A ConvGnReLU3D / ConvBnReLU3D (k=3, pad 1) or :func:`deconv3d` block on
-    a depth-major volume (given as chunks); returns the whole output volume."""
+    ``gain`` times a depth-major volume (given as chunks); returns the whole
+    output volume. The gain scales the conv weights (the conv is linear).
+
+    BatchNorm (eval) is folded into the conv: its scale into the weights, its
+    shift into the bias of the taps that every output sums once."""
     if isinstance(block, nn.Sequential):  # deconv3d: ConvTranspose3d, norm, ReLU
         x = chunks[0] if len(chunks) == 1 else torch.cat(chunks, 1)
-        return _norm_relu(plane_deconv3d(x, block[0].weight), block[1])
+        weight, norm = block[0].weight, block[1]
+        weight = weight if gain == 1.0 else weight * gain
+        if isinstance(norm, nn.GroupNorm):
+            return F.relu(plane_group_norm(plane_deconv3d(x, weight), norm))
+        scale, shift = bn_affine(norm)
+        return F.relu(plane_deconv3d(x, weight * scale.view(1, -1, 1, 1, 1), shift))
     conv = block.conv
     if conv.kernel_size != (3, 3, 3) or conv.padding != (1, 1, 1) or conv.bias is not None:
         raise ValueError("plane_block expects k=3, padding=1 convs without bias")
     norm = block.gn if hasattr(block, "gn") else block.bn
-    parts = plane_conv3d(chunks, conv.weight, conv.stride[0])
-    x = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
-    return _norm_relu(x, norm)
+    weight = conv.weight if gain == 1.0 else conv.weight * gain
+    if isinstance(norm, nn.GroupNorm):
+        parts = plane_conv3d(chunks, weight, conv.stride[0])
+        x = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
+        return F.relu(plane_group_norm(x, norm))
+    scale, shift = bn_affine(norm)
+    parts = plane_conv3d(chunks, weight * scale.view(-1, 1, 1, 1, 1), conv.stride[0], shift)
+    return F.relu(parts[0] if len(parts) == 1 else torch.cat(parts, 1))

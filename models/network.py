@@ -98,7 +98,9 @@ class DepthNet(nn.Module):
         feats = self.features(images) if features is None else features
         b, n, c, h, w = feats.shape
         ref = feats[:, 0]
-        num_src = n - 1
+        # N is fixed in an exported graph: a Python int here keeps the
+        # aggregation's constants (1/S, 1/N^2) out of the graph's arithmetic.
+        num_src = int(n) - 1
         # D is a Python int in eager mode; while tracing it is a traced size,
         # and only the exporter knows whether it is fixed (one D for all levels).
         d = self.static_depth if torch.jit.is_tracing() else depth_values.shape[1]
@@ -107,18 +109,20 @@ class DepthNet(nn.Module):
             bounds = [(k, min(k + step, d)) for k in range(0, d, step)]
         else:  # one chunk of all planes (a D that varies between levels, or a depth-global gate)
             bounds = [(0, None)]
-        chunks = []
+        # all sources as one batch: [S*B, ...] in (s, b) order, so that sums
+        # over sources reduce the leading axis (onnxruntime's fast reduction)
+        srcs = feats[:, 1:].transpose(0, 1).reshape(num_src * b, c, h, w)
+        rot = src_rot.transpose(0, 1).reshape(num_src * b, 3, 3)
+        trans = src_trans.transpose(0, 1).reshape(num_src * b, 3)
+        chunks, gain = [], 1.0
         for d0, d1 in bounds:
             dv = depth_values[:, d0:d1]
             dk = dv.shape[1]
-            grids = [sweep_grid(src_rot[:, i], src_trans[:, i], dv, h, w, feats) for i in range(num_src)]
-
-            def warp(i: int, dk=dk, grids=grids) -> torch.Tensor:
-                return warp_planes(feats[:, i + 1], grids[i]).view(b, c, dk, h, w)
-
-            volume = self.aggregation(ref, num_src, warp)  # [B, C, Dk, h, w]
+            dv = dv.unsqueeze(0).expand(num_src, b, dk).reshape(num_src * b, dk)
+            warped = warp_planes(srcs, sweep_grid(rot, trans, dv, h, w, feats)).view(num_src, b, c, dk, h, w)
+            volume, gain = self.aggregation.forward_batched(ref, warped, num_src)  # volume * gain: [B, C, Dk, h, w]
             chunks.append(volume.transpose(1, 2))  # depth-major [B, Dk, C, h, w]
-        cost = self.cost_regularization.forward_planes(chunks)
+        cost = self.cost_regularization.forward_planes(chunks, gain)
         prob = F.softmax(cost * float(self.config.cost_sign), dim=1)
         return {
             "depth": soft_argmin(prob, depth_values),

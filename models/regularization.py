@@ -36,11 +36,12 @@ class RegNetUS0GN(nn.Module):
         y = self.conv11(y) + conv0
         return self.prob(y).squeeze(1)
 
-    def forward_planes(self, chunks: list[torch.Tensor]) -> torch.Tensor:
-        """The same function on a depth-major volume [B, D, C, H, W] given as
-        depth chunks (see :func:`pvamvs.models.layers.plane_conv3d`): logits [B, D, H, W]."""
-        conv0 = plane_block(self.conv0, chunks)
-        conv1 = plane_block(self.conv1, chunks)
+    def forward_planes(self, chunks: list[torch.Tensor], gain: float = 1.0) -> torch.Tensor:
+        """The same function of ``gain * volume``, the volume depth-major
+        [B, D, C, H, W] and given as depth chunks (see
+        :func:`pvamvs.models.layers.plane_conv3d`): logits [B, D, H, W]."""
+        conv0 = plane_block(self.conv0, chunks, gain)
+        conv1 = plane_block(self.conv1, chunks, gain)
         conv3 = plane_block(self.conv3, [conv1])
         conv5 = plane_block(self.conv5, [conv3])
         y = plane_block(self.conv7, [plane_block(self.conv6, [conv5])]) + plane_block(self.conv4, [conv3])
@@ -76,14 +77,14 @@ class CostRegNet(nn.Module):
         y = conv0 + self.conv11(y)
         return self.prob(y).squeeze(1)
 
-    def forward_planes(self, chunks: list[torch.Tensor]) -> torch.Tensor:
+    def forward_planes(self, chunks: list[torch.Tensor], gain: float = 1.0) -> torch.Tensor:
         """See :meth:`RegNetUS0GN.forward_planes`."""
-        conv0 = plane_block(self.conv0, chunks)
+        conv0 = plane_block(self.conv0, chunks, gain)
         conv2 = plane_block(self.conv2, [plane_block(self.conv1, [conv0])])
         conv4 = plane_block(self.conv4, [plane_block(self.conv3, [conv2])])
         y = plane_block(self.conv6, [plane_block(self.conv5, [conv4])])
         y = conv4 + plane_block(self.conv7, [y])
         y = conv2 + plane_block(self.conv9, [y])
         y = conv0 + plane_block(self.conv11, [y])
-        logits = plane_conv3d([y], self.prob.weight)[0] + self.prob.bias.view(1, 1, -1, 1, 1)
+        logits = plane_conv3d([y], self.prob.weight, 1, self.prob.bias)[0]
         return logits.squeeze(2)
