@@ -21,25 +21,9 @@ from typing import Callable
 import torch
 import torch.nn as nn
 
-from .layers import ExportableGroupNorm, groups_for
+from .layers import ExportableGroupNorm, groups_for, sum_square
 
 Warp = Callable[[int], torch.Tensor]
-
-
-class _SumSquare(torch.autograd.Function):
-    """``(x * x).sum(dim)``, exported as one ReduceSumSquare (one pass, no x*x tensor)."""
-
-    @staticmethod
-    def forward(ctx, x, dim: int):
-        return (x * x).sum(dim)
-
-    @staticmethod
-    def symbolic(g, x, dim: int):
-        return g.op("ReduceSumSquare", x, axes_i=[dim], keepdims_i=0)
-
-
-def sum_square(x: torch.Tensor, dim: int) -> torch.Tensor:
-    return _SumSquare.apply(x, dim)
 
 
 def _gate_stage(cin: int, norm: str) -> nn.Sequential:

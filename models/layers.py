@@ -40,6 +40,22 @@ def active_formulation() -> str:
     return "planes" if torch.onnx.is_in_onnx_export() else "reference"
 
 
+class _SumSquare(torch.autograd.Function):
+    """``(x * x).sum(dim, keepdim)``, exported as one ReduceSumSquare (one pass, no x*x tensor)."""
+
+    @staticmethod
+    def forward(ctx, x, dim: int, keepdim: bool):
+        return (x * x).sum(dim, keepdim=keepdim)
+
+    @staticmethod
+    def symbolic(g, x, dim: int, keepdim: bool):
+        return g.op("ReduceSumSquare", x, axes_i=[dim], keepdims_i=int(keepdim))
+
+
+def sum_square(x: torch.Tensor, dim: int, keepdim: bool = False) -> torch.Tensor:
+    return _SumSquare.apply(x, dim, keepdim)
+
+
 def groups_for(channels: int, group_channels: int = 8) -> int:
     """Number of GroupNorm groups used by the reference: one group per 8 channels."""
     return int(max(1, channels / group_channels))
@@ -66,12 +82,17 @@ class ExportableGroupNorm(nn.GroupNorm):
         g = x.reshape(shape[0], self.num_groups, rows, shape[-1])
         mean = g.mean(dim=3, keepdim=True).mean(dim=2, keepdim=True)
         centred = g - mean
-        var = (centred * centred).mean(dim=3, keepdim=True).mean(dim=2, keepdim=True)
-        y = (centred / torch.sqrt(var + self.eps)).reshape(shape)
-        if self.affine:
-            view = [1, -1] + [1] * (x.dim() - 2)
-            y = y * self.weight.view(view) + self.bias.view(view)
-        return y
+        # sum of squares over the innermost axis without a centred**2 tensor
+        var = (sum_square(centred, 3, True) / shape[-1]).mean(dim=2, keepdim=True)
+        inv = 1.0 / torch.sqrt(var + self.eps)  # [B, G, 1, 1]
+        if not self.affine:
+            return (centred * inv).reshape(shape)
+        # per-channel scale folded with the group's 1/std: two passes over x, not three
+        cg = shape[1] // self.num_groups
+        scale = (inv.reshape(shape[0], self.num_groups, 1) * self.weight.view(1, self.num_groups, cg)).reshape(shape[0], shape[1], 1)
+        spatial = rows // cg * shape[-1]
+        y = centred.reshape(shape[0], shape[1], spatial) * scale + self.bias.view(1, -1, 1)
+        return y.reshape(shape)
 
 
 class ConvGnReLU(nn.Module):
@@ -199,15 +220,18 @@ def plane_conv3d(chunks: list[torch.Tensor], weight: torch.Tensor, stride: int =
     return out
 
 
-def plane_deconv3d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+def plane_deconv3d(x, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
     """``conv_transpose3d(x, weight, bias, stride=2, padding=1, output_padding=1)``
-    (k=3) of depth-major x [B, D, Ci, H, W] -> [B, 2D, Co, 2H, 2W].
+    (k=3) of depth-major x [B, D, Ci, H, W] -> [B, 2D, Co, 2H, 2W]. ``x`` may be
+    a list of consecutive depth chunks (computed chunk by chunk: the 12*Co-channel
+    intermediate then exists for one chunk at a time).
 
     Along each axis out[2m] = w1 x[m] and out[2m+1] = w2 x[m] + w0 x[m+1]. In
     H and W the four output phases come from one 2x2 conv (phase-packed output
     channels, then pixel_shuffle); in depth the taps are output channel blocks
     as in :func:`plane_conv3d`.
     """
+    chunks = x if isinstance(x, (list, tuple)) else [x]
     ci, co = weight.shape[0], weight.shape[1]
     # phase kernel of tap index k along one axis: (parity, offset) -> tap or None
     tap = {(0, 0): 1, (0, 1): None, (1, 0): 2, (1, 1): 0}
@@ -224,17 +248,34 @@ def plane_deconv3d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | N
                             phase[:, py, px, :, dy, dx] = wk[:, :, ky, kx].t()
         blocks.append(phase.reshape(co * 4, ci, 2, 2))
     wcat = torch.cat(blocks, 0)  # [3 * 4Co, Ci, 2, 2], channel = (kd, co, py, px)
-    b, d, _, h, w = x.shape
-    xp = F.pad(x.reshape(b * d, ci, h, w), (0, 1, 0, 1))
     bcat = None
     if bias is not None:  # on taps 1 (even planes) and 2 (odd planes): once per output
         b4 = bias.repeat_interleave(4)
         bcat = torch.cat([torch.zeros_like(b4), b4, b4])
-    y = F.conv2d(xp, wcat, bcat).reshape(b, d, 3, co * 4, h, w)
-    even = y[:, :, 1]
-    odd = y[:, :, 2] + torch.cat([y[:, 1:, 0], _zero_plane(y[:, :, 0])], 1)
-    both = torch.stack([even, odd], 2).reshape(b * d * 2, co * 4, h, w)
-    return F.pixel_shuffle(both, 2).reshape(b, d * 2, co, 2 * h, 2 * w)
+
+    def taps(c):
+        b, d, _, h, w = c.shape
+        xp = F.pad(c.reshape(b * d, ci, h, w), (0, 1, 0, 1))
+        return F.conv2d(xp, wcat, bcat).reshape(b, d, 3, co * 4, h, w)
+
+    ys = [taps(c) for c in chunks]
+    out = []
+    for k, y in enumerate(ys):
+        b, d, _, _, h, w = y.shape
+        nxt = ys[k + 1][:, :1, 0] if k + 1 < len(ys) else _zero_plane(y[:, :, 0])
+        even = y[:, :, 1]
+        odd = y[:, :, 2] + torch.cat([y[:, 1:, 0], nxt], 1)
+        both = torch.stack([even, odd], 2).reshape(b * d * 2, co * 4, h, w)
+        out.append(F.pixel_shuffle(both, 2).reshape(b, d * 2, co, 2 * h, 2 * w))
+    return out[0] if len(out) == 1 else torch.cat(out, 1)
+
+
+def split_planes(x: torch.Tensor, planes: int | None, step: int) -> list[torch.Tensor]:
+    """x [B, D, ...] as consecutive chunks of ``step`` planes when D (``planes``) is
+    known while tracing, else as one chunk."""
+    if planes is None or planes <= step:
+        return [x]
+    return [x[:, a:min(a + step, planes)] for a in range(0, planes, step)]
 
 
 def plane_pointwise(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
@@ -258,10 +299,11 @@ def plane_group_norm(x: torch.Tensor, gn: nn.GroupNorm) -> torch.Tensor:
     xg = x.reshape(b, d, g, c // g, h * w)
     mean = xg.mean(dim=4, keepdim=True).mean(dim=(1, 3), keepdim=True)
     centred = xg - mean
-    var = (centred * centred).mean(dim=4, keepdim=True).mean(dim=(1, 3), keepdim=True)
-    y = centred / torch.sqrt(var + gn.eps)
-    if gn.affine:
-        y = y * gn.weight.view(1, 1, g, c // g, 1) + gn.bias.view(1, 1, g, c // g, 1)
+    var = (sum_square(centred, 4, True) / (h * w)).mean(dim=(1, 3), keepdim=True)
+    inv = 1.0 / torch.sqrt(var + gn.eps)  # [B, 1, G, 1, 1]
+    if not gn.affine:
+        return (centred * inv).reshape(b, d, c, h, w)
+    y = centred * (inv * gn.weight.view(1, 1, g, c // g, 1)) + gn.bias.view(1, 1, g, c // g, 1)
     return y.reshape(b, d, c, h, w)
 
 
@@ -280,7 +322,7 @@ def plane_block(block: nn.Module, chunks: list[torch.Tensor], gain: float = 1.0)
     BatchNorm (eval) is folded into the conv: its scale into the weights, its
     shift into the bias of the taps that every output sums once."""
     if isinstance(block, nn.Sequential):  # deconv3d: ConvTranspose3d, norm, ReLU
-        x = chunks[0] if len(chunks) == 1 else torch.cat(chunks, 1)
+        x = chunks
         weight, norm = block[0].weight, block[1]
         weight = weight if gain == 1.0 else weight * gain
         if isinstance(norm, nn.GroupNorm):

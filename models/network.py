@@ -16,7 +16,7 @@ from .warping import sweep_grid, warp_features, warp_planes
 # Depth planes per chunk of the "planes" formulation's cost volume: small
 # enough that a chunk's warped features stay in cache, large enough that the
 # graph stays small (D / PLANE_CHUNK chunks).
-PLANE_CHUNK = 8
+PLANE_CHUNK = 4
 
 
 class DepthNet(nn.Module):
@@ -80,6 +80,14 @@ class DepthNet(nn.Module):
             "prob": prob,
         }
 
+    def per_view_features(self, images: torch.Tensor, slots: int | None = None) -> torch.Tensor:
+        """:meth:`features`, one view at a time (same values: the feature nets
+        are per image), so that one image's full-resolution activations are
+        alive at a time. ``slots``: an upper bound of the view count while
+        tracing (views beyond the actual count are empty slices)."""
+        n = images.shape[1] if slots is None else slots
+        return torch.cat([self.features(images[:, j:j + 1]) for j in range(int(n))], 1)
+
     def forward_planes(self, images, src_rot, src_trans, depth_values, chunk: int | None = None, features=None) -> dict[str, torch.Tensor]:
         """The inference formulation of :meth:`forward` (what ``pva-export`` traces).
 
@@ -95,7 +103,9 @@ class DepthNet(nn.Module):
         """
         if self.training:
             raise RuntimeError("the planes formulation is for inference: call .eval() first")
-        feats = self.features(images) if features is None else features
+        if features is None:
+            features = self.per_view_features(images)
+        feats = features
         b, n, c, h, w = feats.shape
         ref = feats[:, 0]
         # N is fixed in an exported graph: a Python int here keeps the
@@ -122,8 +132,11 @@ class DepthNet(nn.Module):
             warped = warp_planes(srcs, sweep_grid(rot, trans, dv, h, w, feats)).view(num_src, b, c, dk, h, w)
             volume, gain = self.aggregation.forward_batched(ref, warped, num_src)  # volume * gain: [B, C, Dk, h, w]
             chunks.append(volume.transpose(1, 2))  # depth-major [B, Dk, C, h, w]
-        cost = self.cost_regularization.forward_planes(chunks, gain)
-        prob = F.softmax(cost * float(self.config.cost_sign), dim=1)
+        planes = d if isinstance(d, int) else None
+        cost = self.cost_regularization.forward_planes(chunks, gain, planes) * float(self.config.cost_sign)
+        # softmax over D spelled out: onnxruntime's Softmax on a non-last axis transposes twice
+        e = torch.exp(cost - cost.amax(dim=1, keepdim=True))
+        prob = e / e.sum(dim=1, keepdim=True)
         return {
             "depth": soft_argmin(prob, depth_values),
             "confidence": photometric_confidence(prob),
@@ -141,7 +154,7 @@ class DepthNet(nn.Module):
         todo = torch.logical_not(feature_given)
         compute = torch.nonzero(todo).reshape(-1)  # [M]
         reuse = torch.nonzero(feature_given).reshape(-1)  # [K], M + K = N
-        computed = self.features(images.index_select(1, compute))  # [B, M, C, h, w]
+        computed = self.per_view_features(images.index_select(1, compute), int(images.shape[1]))  # [B, M, C, h, w]
         c, h, w = computed.shape[2], computed.shape[3], computed.shape[4]
         # [B, K, C, h, w]; the Expand lets the default (nothing cached, [1, N, C, 1, 1]) pass as [B, 0, C, h, w]
         cached = cached_features.index_select(1, reuse).expand(b, reuse.shape[0], c, h, w)

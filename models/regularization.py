@@ -5,7 +5,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .layers import ConvBnReLU3D, ConvGnReLU3D, deconv3d, plane_block, plane_conv3d, plane_pointwise
+from .layers import ConvBnReLU3D, ConvGnReLU3D, deconv3d, plane_block, plane_conv3d, plane_pointwise, split_planes
+
+# Depth planes per chunk of the transposed convs' inputs (bounds their 12*Co-channel intermediate).
+DECONV_CHUNK = 8
 
 
 class RegNetUS0GN(nn.Module):
@@ -36,17 +39,19 @@ class RegNetUS0GN(nn.Module):
         y = self.conv11(y) + conv0
         return self.prob(y).squeeze(1)
 
-    def forward_planes(self, chunks: list[torch.Tensor], gain: float = 1.0) -> torch.Tensor:
+    def forward_planes(self, chunks: list[torch.Tensor], gain: float = 1.0, planes: int | None = None) -> torch.Tensor:
         """The same function of ``gain * volume``, the volume depth-major
         [B, D, C, H, W] and given as depth chunks (see
-        :func:`pvamvs.models.layers.plane_conv3d`): logits [B, D, H, W]."""
+        :func:`pvamvs.models.layers.plane_conv3d`): logits [B, D, H, W].
+        ``planes``: D when known while tracing (the transposed convs then run in chunks)."""
+        half = lambda y, k: split_planes(y, None if planes is None else planes // k, DECONV_CHUNK)  # noqa: E731
         conv0 = plane_block(self.conv0, chunks, gain)
         conv1 = plane_block(self.conv1, chunks, gain)
         conv3 = plane_block(self.conv3, [conv1])
         conv5 = plane_block(self.conv5, [conv3])
-        y = plane_block(self.conv7, [plane_block(self.conv6, [conv5])]) + plane_block(self.conv4, [conv3])
-        y = plane_block(self.conv9, [y]) + plane_block(self.conv2, [conv1])
-        y = plane_block(self.conv11, [y]) + conv0
+        y = plane_block(self.conv7, half(plane_block(self.conv6, [conv5]), 8)) + plane_block(self.conv4, [conv3])
+        y = plane_block(self.conv9, half(y, 4)) + plane_block(self.conv2, [conv1])
+        y = plane_block(self.conv11, half(y, 2)) + conv0
         return plane_pointwise(y, self.prob.weight).squeeze(2)
 
 
@@ -77,14 +82,15 @@ class CostRegNet(nn.Module):
         y = conv0 + self.conv11(y)
         return self.prob(y).squeeze(1)
 
-    def forward_planes(self, chunks: list[torch.Tensor], gain: float = 1.0) -> torch.Tensor:
+    def forward_planes(self, chunks: list[torch.Tensor], gain: float = 1.0, planes: int | None = None) -> torch.Tensor:
         """See :meth:`RegNetUS0GN.forward_planes`."""
+        half = lambda y, k: split_planes(y, None if planes is None else planes // k, DECONV_CHUNK)  # noqa: E731
         conv0 = plane_block(self.conv0, chunks, gain)
         conv2 = plane_block(self.conv2, [plane_block(self.conv1, [conv0])])
         conv4 = plane_block(self.conv4, [plane_block(self.conv3, [conv2])])
         y = plane_block(self.conv6, [plane_block(self.conv5, [conv4])])
-        y = conv4 + plane_block(self.conv7, [y])
-        y = conv2 + plane_block(self.conv9, [y])
-        y = conv0 + plane_block(self.conv11, [y])
+        y = conv4 + plane_block(self.conv7, half(y, 8))
+        y = conv2 + plane_block(self.conv9, half(y, 4))
+        y = conv0 + plane_block(self.conv11, half(y, 2))
         logits = plane_conv3d([y], self.prob.weight, 1, self.prob.bias)[0]
         return logits.squeeze(2)
