@@ -152,3 +152,13 @@ def test_scene_missing_cam_is_named(tmp_path):
     with pytest.raises(InputError, match="missing cam file for view 1") as e:
         read_mvsnet_scene(tmp_path)
     assert e.value.path.endswith("00000001_cam.txt")
+
+
+def test_atomic_outputs_get_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    write_pfm(tmp_path / "a.pfm", np.zeros((2, 2), np.float32))
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(os.stat(tmp_path / "a.pfm").st_mode) == 0o666 & ~umask
