@@ -14,7 +14,7 @@ import os
 import sys
 from typing import Sequence
 
-from ..runtime.cli_support import add_debug_flag, run_cli
+from ..runtime.cli_support import add_debug_flag, positive, run_cli
 from ..runtime.errors import InputError
 from .io import DEFAULT_MESH_SAMPLES
 from .pointcloud import METRIC_KEYS, EmptyCloudError
@@ -25,26 +25,6 @@ DEFAULT_TAU = 1.0
 DEFAULT_MAX_DIST = 20.0
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=PROG,
@@ -53,14 +33,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("pred", nargs="?", metavar="PRED", help="predicted point cloud or mesh (PLY/OBJ/STL/OFF/GLB or [N,3] .npy)")
     p.add_argument("--gt", metavar="GT", help="ground-truth point cloud or mesh (a mesh is sampled uniformly)")
-    p.add_argument("--tau", type=_positive, metavar="T",
+    p.add_argument("--tau", type=positive(float), metavar="T",
                    help=f"distance threshold for precision/recall/F and depth 'within tau' "
                    f"(default {DEFAULT_TAU:g}; Tanks and Temples: the scene's tau)")
-    p.add_argument("--max-dist", type=_positive, default=DEFAULT_MAX_DIST, metavar="M",
+    p.add_argument("--max-dist", type=positive(float), default=DEFAULT_MAX_DIST, metavar="M",
                    help=f"cap on distances in accuracy/completeness (default {DEFAULT_MAX_DIST:g}; "
                    "DTU mode discards distances >= M instead, as the official script does)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    p.add_argument("--mesh-samples", type=_positive_int, default=DEFAULT_MESH_SAMPLES, metavar="N",
+    p.add_argument("--mesh-samples", type=positive(int), default=DEFAULT_MESH_SAMPLES, metavar="N",
                    help=f"points sampled from a mesh input (default {DEFAULT_MESH_SAMPLES})")
     p.add_argument("--seed", type=int, default=0, help="seed for mesh sampling and DTU thinning (default 0)")
     p.add_argument("--workers", type=int, default=-1,

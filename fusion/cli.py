@@ -17,7 +17,14 @@ import cv2
 import numpy as np
 
 from ..runtime.atomic import atomic_path, write_bytes_atomic
-from ..runtime.cli_support import add_debug_flag, run_cli
+from ..runtime.cli_support import (
+    add_debug_flag,
+    available_cpus,
+    finite,
+    nonneg_int,
+    positive,
+    run_cli,
+)
 from ..runtime.errors import InputError
 from ..runtime.images import load_image
 from ..runtime.mvsnet_format import read_mvsnet_scene
@@ -29,66 +36,35 @@ from .ply import write_ply
 PROG = "pva-fuse"
 
 
-def _positive(kind):
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if not value > 0 or not np.isfinite(value):
-            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-        return value
-
-    return parse
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
-
-
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not np.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description="Filter depth maps and fuse them into a coloured point cloud.")
     p.add_argument("scene", help="MVSNet-layout scene folder (images/, cams/, pair.txt)")
     p.add_argument("depths", help="folder with depth_est/ and confidence/ (and levels/k/ for --mmp)")
     p.add_argument("-o", "--output", required=True, help="output .ply (binary, x y z red green blue)")
-    p.add_argument("--conf", type=_finite, default=0.9, help="photometric threshold: keep confidence > CONF (0.9)")
-    p.add_argument("--min-views", type=_nonneg_int, default=3, help="consistent sources needed (3)")
-    p.add_argument("--reproj", type=_positive(float), default=1.0, help="reprojection error limit, map pixels (1)")
-    p.add_argument("--rel-depth", type=_positive(float), default=0.01, help="relative depth difference limit (0.01)")
-    p.add_argument("--max-sources", type=_positive(int), default=None, help="check only the first N pair.txt sources")
+    p.add_argument("--conf", type=finite, default=0.9, help="photometric threshold: keep confidence > CONF (0.9)")
+    p.add_argument("--min-views", type=nonneg_int, default=3, help="consistent sources needed (3)")
+    p.add_argument("--reproj", type=positive(float), default=1.0, help="reprojection error limit, map pixels (1)")
+    p.add_argument("--rel-depth", type=positive(float), default=0.01, help="relative depth difference limit (0.01)")
+    p.add_argument("--max-sources", type=positive(int), default=None, help="check only the first N pair.txt sources")
     p.add_argument("--mmp", action="store_true", help="refine level 0 from DEPTHS/levels/k first (MMP)")
-    p.add_argument("--eps-low", type=_finite, default=0.5, help="MMP: replace where confidence < EPS_LOW (0.5)")
-    p.add_argument("--eps-high", type=_finite, default=0.9, help="MMP: ...by the coarser level where its confidence > EPS_HIGH (0.9)")
+    p.add_argument("--eps-low", type=finite, default=0.5, help="MMP: replace where confidence < EPS_LOW (0.5)")
+    p.add_argument("--eps-high", type=finite, default=0.9, help="MMP: ...by the coarser level where its confidence > EPS_HIGH (0.9)")
     p.add_argument(
         "--edge-rel",
-        type=_positive(float),
+        type=positive(float),
         default=0.05,
         help="MMP: coarse neighbours differing in depth by more than this fraction straddle an edge (0.05)",
     )
     p.add_argument(
         "--upsample",
-        type=_positive(int),
+        type=positive(int),
         default=1,
         help="fuse maps upsampled by this factor (PVA-MVSNet: 2, with --reproj 0.5 --rel-depth 0.005)",
     )
-    p.add_argument("--voxel", type=_positive(float), default=None, help="down-sample the cloud to one point per voxel")
-    p.add_argument("--workers", type=_positive(int), default=1, help="reference views fused at once, in threads (1)")
+    p.add_argument("--voxel", type=positive(float), default=None, help="down-sample the cloud to one point per voxel")
+    p.add_argument(
+        "--workers", type=nonneg_int, default=0, help="reference views fused at once, in threads (0: one per CPU)"
+    )
     p.add_argument("--save-masks", metavar="DIR", help="write %%08d_{photo,geo,final}.png masks here")
     p.add_argument("--stats", metavar="JSON", help="write per-view statistics here")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary line")
@@ -164,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
         voxel=args.voxel,
         geo_all_pixels=bool(args.save_masks),
         keep_masks=bool(args.save_masks),
-        workers=args.workers,
+        workers=args.workers or available_cpus(),
     )
     points, colors, stats = fuse_depth_maps(
         cameras, depths, confs, lambda v: load_image(scene.views[v].image_path), scene.pairs, opt

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -32,10 +31,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 import torch.distributed as dist
-from torch.utils.data import DataLoader, Subset
-
-from pvamvs.runtime.cli_support import add_debug_flag, run_cli
+from pvamvs.runtime.cli_support import add_debug_flag, positive, run_cli
 from pvamvs.runtime.errors import InputError
+from torch.utils.data import DataLoader, Subset
 
 from .checkpoint import read_checkpoint, save_checkpoint
 from .config import ARCHS, DEFAULT_COST_SIGN, ModelConfig
@@ -417,19 +415,6 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _positive(kind):
-    def parse(text: str):
-        try:
-            v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not v > 0 or (isinstance(v, float) and not math.isfinite(v)):
-            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-        return v
-
-    return parse
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[1].strip(), formatter_class=argparse.RawDescriptionHelpFormatter)
     g = p.add_argument_group("data")
@@ -440,9 +425,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--format", dest="data_format", choices=sorted(FORMATS), default="synthetic")
     g.add_argument("--size", type=_size, default=(160, 128), help="training crop WxH, multiples of 32 (default 160x128)")
     g.add_argument("--val-size", type=_size, default=None, help="validation crop (default: the whole image, cut to multiples of 32)")
-    g.add_argument("--interval-scale", type=_positive(float), default=1.0, help="scale of the cam files' depth interval (MVSNet uses 1.06 on DTU)")
+    g.add_argument("--interval-scale", type=positive(float), default=1.0, help="scale of the cam files' depth interval (MVSNet uses 1.06 on DTU)")
     g.add_argument("--no-augment", dest="augment", action="store_false", help="no colour jitter or random crops")
-    g.add_argument("--val-samples", type=_positive(int), help="score this many evenly spread validation samples")
+    g.add_argument("--val-samples", type=positive(int), help="score this many evenly spread validation samples")
     g = p.add_argument_group("model")
     g.add_argument("--arch", choices=ARCHS, default="vamvsnet")
     g.add_argument("--views", type=int, default=3, help="N, reference included (default 3)")
@@ -450,22 +435,22 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--depth-sampling", choices=("linear", "inverse"), default="inverse")
     g.add_argument("--gate-norm", choices=("bn", "gn"), default="bn", help="released gate's norm (vamvsnet)")
     g = p.add_argument_group("schedule")
-    g.add_argument("--epochs", type=_positive(int), default=16)
-    g.add_argument("--lr", type=_positive(float), default=1e-3)
-    g.add_argument("--lr-decay", type=_positive(float), default=0.9, help="lr factor per epoch")
+    g.add_argument("--epochs", type=positive(int), default=16)
+    g.add_argument("--lr", type=positive(float), default=1e-3)
+    g.add_argument("--lr-decay", type=positive(float), default=0.9, help="lr factor per epoch")
     g.add_argument("--weight-decay", type=float, default=0.0)
-    g.add_argument("--batch-size", type=_positive(int), default=1)
-    g.add_argument("--steps-per-epoch", type=_positive(int), help="cap the steps of an epoch")
+    g.add_argument("--batch-size", type=positive(int), default=1)
+    g.add_argument("--steps-per-epoch", type=positive(int), help="cap the steps of an epoch")
     g.add_argument("--seed", type=int, default=0)
     g = p.add_argument_group("run")
     g.add_argument("-o", "--out", dest="out_dir", required=True, help="run folder: checkpoints, train.log, metrics.jsonl")
     g.add_argument("--resume", help="checkpoint to continue from, or 'auto' for RUN_DIR/latest.ckpt if present")
-    g.add_argument("--save-every", type=_positive(int), help="also write latest.ckpt every N steps")
-    g.add_argument("--max-steps", type=_positive(int), help="stop after N steps in total (resumable)")
-    g.add_argument("--log-every", type=_positive(int), default=20)
+    g.add_argument("--save-every", type=positive(int), help="also write latest.ckpt every N steps")
+    g.add_argument("--max-steps", type=positive(int), help="stop after N steps in total (resumable)")
+    g.add_argument("--log-every", type=positive(int), default=20)
     g.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
     g.add_argument("--device", default="auto", help="auto, cpu, cuda")
-    g.add_argument("--threads", type=_positive(int), help="torch CPU threads")
+    g.add_argument("--threads", type=positive(int), help="torch CPU threads")
     add_debug_flag(p)
     return p
 

@@ -7,7 +7,7 @@ import os
 import sys
 import time
 
-from .cli_support import add_debug_flag, run_cli
+from .cli_support import add_debug_flag, available_cpus, nonneg_int, run_cli
 from .errors import InputError
 
 
@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-size", type=int, help="cap the longest image side (pixels) before the network")
     p.add_argument("--no-preview", action="store_true", help="do not write OUT/preview/*.png")
     p.add_argument("--provider", default="auto", choices=["auto", "cpu", "cuda", "openvino"], help="onnxruntime execution provider")
-    p.add_argument("--threads", type=int, default=0, help="intra-op threads (0: onnxruntime's default)")
+    p.add_argument("--threads", type=nonneg_int, default=0, help="network and fusion threads (0: onnxruntime's default, one per CPU)")
     p.add_argument("--no-fusion", action="store_true", help="write depth maps only, no point cloud")
     f = p.add_argument_group("fusion (OUT/fused.ply)")
     f.add_argument("--conf", type=float, default=0.9, help="photometric threshold: keep confidence > this (default 0.9)")
@@ -88,7 +88,15 @@ def run(args: argparse.Namespace) -> int:
         from .fuse_step import fuse_result
 
         try:
-            fusion = FusionOptions(conf=args.conf, min_views=args.min_views, reproj=args.reproj, rel_depth=args.rel_depth, max_sources=args.max_sources)
+            # Fusion threads: as many as the network's (all CPUs by default).
+            fusion = FusionOptions(
+                conf=args.conf,
+                min_views=args.min_views,
+                reproj=args.reproj,
+                rel_depth=args.rel_depth,
+                max_sources=args.max_sources,
+                workers=args.threads or available_cpus(),
+            )
             mmp = MMPOptions(eps_low=args.mmp_low, eps_high=args.mmp_high, reproj=args.reproj, rel_depth=args.rel_depth, min_views=args.min_views, max_sources=args.max_sources)
         except ValueError as e:
             raise InputError(None, str(e)) from None

@@ -6,12 +6,59 @@ Every ``pva-*`` command wraps its ``run(args)`` with :func:`run_cli`:
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 from typing import Callable, Sequence
 
 from .errors import InputError
 
 EXIT_BAD_INPUT = 2
+
+
+def positive(kind: type = float) -> Callable[[str], float | int]:
+    """argparse ``type=``: a number of ``kind`` that is > 0 and finite."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not value > 0 or not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return value
+
+    return parse
+
+
+def nonneg_int(text: str) -> int:
+    """argparse ``type=``: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def finite(text: str) -> float:
+    """argparse ``type=``: any finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+    return value
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # macOS, Windows
+        return max(1, os.cpu_count() or 1)
 
 
 def add_debug_flag(parser: argparse.ArgumentParser) -> None:
