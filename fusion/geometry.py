@@ -159,7 +159,11 @@ def check_consistency(
         um[...] = u
         vm[...] = v
         for s, (_, src_depth) in enumerate(sources):
-            dm[s] = remap_flat(src_depth, um[s], vm[s])
+            if m <= _REMAP_ROW:
+                # Straight into the work array (a row of it is contiguous).
+                cv2.remap(src_depth, um[s : s + 1], vm[s : s + 1], cv2.INTER_LINEAR, dst=dm[s : s + 1], borderMode=cv2.BORDER_CONSTANT)
+            else:
+                dm[s] = remap_flat(src_depth, um[s], vm[s])
         ds[...] = dm
         # Back into the reference from [u ds, v ds, ds, 1]: q = d' * [x', y', 1].
         u *= ds
@@ -186,7 +190,8 @@ def check_consistency(
         if sums is not None:
             # NumPy reduces over the leading axis source by source, in order: the
             # float32 sum is the reference's exactly.
-            np.copyto(zm, 0, where=~okm)
+            np.logical_not(okm, out=ok2m)
+            np.copyto(zm, 0, where=ok2m)
             np.add.reduce(zm, axis=0, out=sums[lo:hi])
     return counts, sums
 
