@@ -71,10 +71,13 @@ def read_levels(folder: str | os.PathLike, view_ids: Iterable[int]) -> list[tupl
             for v, d in depths.items():
                 if v in finer:
                     fh, fw = finer[v].shape
-                    if abs(2 * d.shape[0] - fh) > 1 or abs(2 * d.shape[1] - fw) > 1:
+                    # Coarser, not necessarily exactly half: pva-infer rounds each
+                    # level's image to multiples of 32 (a 320x256 scene's maps are
+                    # 80x64, 40x32, 16x16). Each map's camera is scaled to its size.
+                    if d.shape[0] > fh or d.shape[1] > fw:
                         raise InputError(
                             os.path.join(level_dir, "depth_est", f"{v:08d}.pfm"),
-                            f"level {k} map is {d.shape[1]}x{d.shape[0]}, not half of level {k - 1}'s {fw}x{fh}",
+                            f"level {k} map is {d.shape[1]}x{d.shape[0]}, larger than level {k - 1}'s {fw}x{fh}",
                         )
         levels.append((depths, confs))
         k += 1

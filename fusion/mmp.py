@@ -9,7 +9,8 @@ API::
 * ``cameras: Mapping[int, Camera]`` -- the camera of each view's **level-0** depth
   map; level k's camera is it scaled by (w_k / w_0, h_k / h_0).
 * ``levels: Sequence[(depths, confs)]`` -- level 0 (finest) first, each a pair of
-  ``Mapping[int, ndarray]``; each coarser level half the size of the one before.
+  ``Mapping[int, ndarray]``; each coarser level smaller than the one before (about half:
+  pva-infer rounds every level's image to multiples of 32).
 * ``pairs`` -- source ids per reference, best first (``options.max_sources`` caps).
 
 From the coarsest level to the finest, level k+1 (already refined) fills level k:

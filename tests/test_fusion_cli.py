@@ -22,7 +22,8 @@ from pvamvs.runtime.pfm import write_pfm
 MAP = (40, 30)  # depth maps; images are 4x larger
 
 
-def write_case(root: Path, levels: bool = False) -> tuple[Path, Path, SyntheticScene]:
+def write_case(root: Path, levels: bool = False, coarse: tuple[int, int] | None = None) -> tuple[Path, Path, SyntheticScene]:
+    """``coarse``: (h, w) of the level-1 maps (default: half of level 0's)."""
     scene = make_scene(6, MAP[0], MAP[1], 4, spread_deg=8)
     rng = np.random.default_rng(0)
     sc, dp = root / "scene", root / "depths"
@@ -42,8 +43,8 @@ def write_case(root: Path, levels: bool = False) -> tuple[Path, Path, SyntheticS
             for k in (0, 1):
                 for sub in ("depth_est", "confidence"):
                     (dp / "levels" / str(k) / sub).mkdir(parents=True, exist_ok=True)
-                shape = (MAP[1] >> k, MAP[0] >> k)
-                d = SyntheticScene.render(cam.scaled(0.5**k), shape)
+                shape = (MAP[1] >> k, MAP[0] >> k) if not (k and coarse) else coarse
+                d = SyntheticScene.render(cam.scaled(shape[1] / MAP[0], shape[0] / MAP[1]), shape)
                 c = np.full(shape, 0.95 if k else 0.3, np.float32)
                 write_pfm(dp / "levels" / str(k) / "depth_est" / f"{v:08d}.pfm", d)
                 write_pfm(dp / "levels" / str(k) / "confidence" / f"{v:08d}.pfm", c)
@@ -108,6 +109,20 @@ def test_cli_mmp(tmp_path, fuse):
     proc = fuse(str(sc), str(dp), "-o", str(tmp_path / "mmp.ply"), "--mmp")
     assert "MMP level 1 -> 0: replaced" in proc.stdout
     assert len(read_ply(tmp_path / "mmp.ply")[0]) > 1000
+
+
+def test_cli_mmp_levels_not_exactly_half(tmp_path, fuse):
+    # pva-infer's pyramids round each level's image to multiples of 32, so a level
+    # can be e.g. 16x12 under a 40x30 one; the map cameras follow the sizes.
+    sc, dp, _ = write_case(tmp_path, levels=True, coarse=(12, 16))
+    proc = fuse(str(sc), str(dp), "-o", str(tmp_path / "mmp.ply"), "--mmp")
+    assert "MMP level 1 -> 0: replaced" in proc.stdout
+    assert len(read_ply(tmp_path / "mmp.ply")[0]) > 1000
+    big = dp / "levels" / "1" / "depth_est" / "00000002.pfm"
+    write_pfm(big, np.ones((31, 40), np.float32))
+    write_pfm(dp / "levels" / "1" / "confidence" / "00000002.pfm", np.ones((31, 40), np.float32))
+    err = error_of(fuse, str(sc), str(dp), "-o", str(tmp_path / "x.ply"), "--mmp")
+    assert f"{big}: level 1 map is 40x31, larger than level 0's 40x30" in err
 
 
 def test_cli_reports_non_finite_depths(tmp_path, fuse):
