@@ -1,6 +1,6 @@
 """A whole ``pva-infer`` run, side by side: the runtime (exported ONNX model)
 against the same command with torch eager (the project's models/, training
-formulation) as its network, on the same scene.
+formulation under ``torch.no_grad``: in-place aggregation, native GroupNorm) as its network, on the same scene.
 
     python bench/bench_infer.py                         # temple, 16 views, 640x480, N=5, D=192, MVSNet weights
     python bench/bench_infer.py --arch vamvsnet         # the released VA-MVSNet configuration

@@ -1,5 +1,6 @@
 """Network speed and memory, side by side: torch eager (the project's models/,
-training formulation) against the exported ONNX model run by the runtime
+training formulation, run under ``torch.no_grad`` so that the aggregation
+updates its volumes in place as the public code does in eval) against the exported ONNX model run by the runtime
 (``pvamvs.runtime.onnx_model.DepthModel``), same weights, same inputs.
 
     python bench/bench_network.py --arch mvsnet --size 640x480            # MVSNet DTU weights

@@ -67,3 +67,16 @@ def test_released_vamvsnet_matches_reference_outputs():
     assert np.median(rel) < 1e-5 and rel.max() < 1e-3
     agree = np.mean((out["confidence"].numpy() > 0.5) == (ref["photometric_confidence"] > 0.5))
     assert agree >= 0.999
+
+
+@pytest.mark.parametrize("arch", ARCHS)
+def test_inference_aggregation_in_place_equals_the_autograd_one(arch):
+    """Without autograd the aggregations update their volumes in place (as the
+    public code does in eval); the values are the same bit for bit."""
+    torch.manual_seed(0)
+    net = build_model(ModelConfig(arch=arch, views=3, depths=(8,), cost_sign=DEFAULT_COST_SIGN[arch])).eval()
+    args = small_inputs()
+    with torch.no_grad():
+        fast = net(*args)["prob"]
+    slow = net(*args)["prob"].detach()  # autograd on: the out-of-place path
+    assert torch.equal(fast, slow)
