@@ -7,7 +7,9 @@ import torch.nn.functional as F
 
 from .layers import ConvBnReLU3D, ConvGnReLU3D, deconv3d, plane_block, plane_conv3d, plane_pointwise, split_planes
 
-# Depth planes per chunk of the transposed convs' inputs (bounds their 12*Co-channel intermediate).
+# Depth planes per chunk of the inputs of the convs that read a whole
+# half-resolution (or finer) volume: bounds their 3-tap (12-phase for
+# transposed convs) intermediates to a chunk.
 DECONV_CHUNK = 8
 
 
@@ -47,10 +49,10 @@ class RegNetUS0GN(nn.Module):
         half = lambda y, k: split_planes(y, None if planes is None else planes // k, DECONV_CHUNK)  # noqa: E731
         conv0 = plane_block(self.conv0, chunks, gain)
         conv1 = plane_block(self.conv1, chunks, gain)
-        conv3 = plane_block(self.conv3, [conv1])
+        conv3 = plane_block(self.conv3, half(conv1, 2))
         conv5 = plane_block(self.conv5, [conv3])
         y = plane_block(self.conv7, half(plane_block(self.conv6, [conv5]), 8)) + plane_block(self.conv4, [conv3])
-        y = plane_block(self.conv9, half(y, 4)) + plane_block(self.conv2, [conv1])
+        y = plane_block(self.conv9, half(y, 4)) + plane_block(self.conv2, half(conv1, 2))
         y = plane_block(self.conv11, half(y, 2)) + conv0
         return plane_pointwise(y, self.prob.weight).squeeze(2)
 
@@ -86,7 +88,7 @@ class CostRegNet(nn.Module):
         """See :meth:`RegNetUS0GN.forward_planes`."""
         half = lambda y, k: split_planes(y, None if planes is None else planes // k, DECONV_CHUNK)  # noqa: E731
         conv0 = plane_block(self.conv0, chunks, gain)
-        conv2 = plane_block(self.conv2, [plane_block(self.conv1, [conv0])])
+        conv2 = plane_block(self.conv2, half(plane_block(self.conv1, half(conv0, 1)), 2))
         conv4 = plane_block(self.conv4, [plane_block(self.conv3, [conv2])])
         y = plane_block(self.conv6, [plane_block(self.conv5, [conv4])])
         y = conv4 + plane_block(self.conv7, half(y, 8))
