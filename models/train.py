@@ -77,6 +77,7 @@ class TrainOptions:
     max_steps: int | None = None  # stop after this many steps in total (a time budget)
     log_every: int = 20
     resume: str | None = None
+    init: str | None = None  # start from these weights (fresh optimizer and schedule)
     keep_epochs: bool = True
     extra: dict = field(default_factory=dict)
 
@@ -313,6 +314,15 @@ def _train(opts: TrainOptions, d: Dist, device: torch.device, log: RunLog) -> li
     model = DepthNet(config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=opts.lr, betas=(0.9, 0.999), weight_decay=opts.weight_decay)
     start_epoch, start_step, global_step = 0, 0, 0
+    if ckpt is None and opts.init:
+        # Weights only: N and D are not part of them, so a model trained at one
+        # N/D can be fine-tuned at another.
+        init = read_checkpoint(opts.init)
+        init_cfg = ModelConfig.from_dict(init["config"]) if "config" in init else None
+        if init_cfg is not None and init_cfg.arch != config.arch:
+            raise InputError(opts.init, f"cannot start from a {init_cfg.arch} checkpoint: training {config.arch}")
+        model.load_checkpoint_state(dict(init.get("model", init)))
+        log.line(f"weights from {opts.init} (epoch {init.get('epoch')}); fresh optimizer, lr {opts.lr:g}")
     if ckpt is not None:
         model.load_checkpoint_state({k: v for k, v in ckpt["model"].items()})
         optimizer.load_state_dict(ckpt["optimizer"])
@@ -445,6 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("run")
     g.add_argument("-o", "--out", dest="out_dir", required=True, help="run folder: checkpoints, train.log, metrics.jsonl")
     g.add_argument("--resume", help="checkpoint to continue from, or 'auto' for RUN_DIR/latest.ckpt if present")
+    g.add_argument("--init", metavar="CKPT", help="start from this checkpoint's weights (any N and D; new optimizer and schedule)")
     g.add_argument("--save-every", type=positive(int), help="also write latest.ckpt every N steps")
     g.add_argument("--max-steps", type=positive(int), help="stop after N steps in total (resumable)")
     g.add_argument("--log-every", type=positive(int), default=20)

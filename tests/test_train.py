@@ -60,6 +60,26 @@ def test_checkpoints_are_in_the_released_form_and_load(data, tmp_path):
     assert "epoch 1/1 step 2/2 loss" in log and "validation: median rel" in log
 
 
+def test_init_starts_from_weights_at_another_n_and_d(data, tmp_path):
+    first = tmp_path / "first"
+    train(TrainOptions(train_data=data, out_dir=str(first), epochs=1, steps_per_epoch=2, **TINY))
+    trained = read_checkpoint(first / "model_000000.ckpt")["model"]
+    tuned = tmp_path / "tuned"
+    opts = {**TINY, "views": 2, "depths": 16}
+    # lr ~ 0: the weights stay those of `first` (Adam's first step moves each by ~lr).
+    train(TrainOptions(train_data=data, out_dir=str(tuned), epochs=1, steps_per_epoch=1, lr=1e-12, init=str(first / "model_000000.ckpt"), **opts))
+    ckpt = read_checkpoint(tuned / "model_000000.ckpt")
+    assert ckpt["config"]["views"] == 2 and ckpt["config"]["depths"] == [16]
+    for k, v in trained.items():
+        if v.is_floating_point() and "running" not in k:
+            assert torch.allclose(ckpt["model"][k], v, atol=1e-9), k
+    assert "weights from" in (tuned / "train.log").read_text()
+    fresh = tmp_path / "fresh"
+    train(TrainOptions(train_data=data, out_dir=str(fresh), epochs=1, steps_per_epoch=1, lr=1e-12, seed=5, **opts))
+    other = read_checkpoint(fresh / "model_000000.ckpt")["model"]
+    assert any(not torch.allclose(other[k], v) for k, v in trained.items() if v.is_floating_point())
+
+
 def test_loss_goes_down_when_overfitting_one_sample(data, tmp_path):
     torch.manual_seed(0)
     run = tmp_path / "fit"
