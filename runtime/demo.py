@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from ..synthetic import MIXES, RIGS
 from .bundled import bundled_model_path
 from .cli_support import add_debug_flag, run_cli
 from .errors import InputError
@@ -30,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=DEMO_SEED, help=f"scene seed (default {DEMO_SEED}; keep >= 100000)")
     p.add_argument("--views", type=int, default=10, help="views in the scene (default 10)")
     p.add_argument("--size", default="320x256", help="image size WxH (default 320x256)")
+    p.add_argument("--mix", choices=sorted(MIXES), default="demo", help="object mix of the scene (default demo; none of them is seen in training at seeds >= 100000)")
+    p.add_argument("--rig", choices=RIGS, default="arc", help="camera rig: object-centred arc (DTU-like) or walk-through (default arc)")
     p.add_argument("--levels", type=int, default=3, help="pyramid levels (default 3)")
     p.add_argument("--onnx", help="model to use instead of the bundled one")
     p.add_argument("--threads", type=int, default=0, help="onnxruntime intra-op threads")
@@ -99,9 +102,9 @@ def run(args: argparse.Namespace) -> int:
     scene_dir = os.path.join(out, "scene")
     if os.path.exists(os.path.join(out, "summary.json")) and not args.overwrite:
         raise InputError(out, "an earlier demo is there; pass --overwrite or choose another -o")
-    print(f"pva-demo: generating scene seed {args.seed}: {args.views} views at {size[0]}x{size[1]}", file=sys.stderr)
+    print(f"pva-demo: generating scene seed {args.seed} ({args.mix} mix, {args.rig} rig): {args.views} views at {size[0]}x{size[1]}", file=sys.stderr)
     # The cam files' range is split into the model's D intervals, so either sampling covers it.
-    generate_scene(scene_dir, args.seed, n_views=args.views, size=size, mix="demo", depth_num=model.info.depths[0], overwrite=True)
+    generate_scene(scene_dir, args.seed, n_views=args.views, size=size, rig=args.rig, mix=args.mix, depth_num=model.info.depths[0], overwrite=True)
     t_gen = time.perf_counter() - t0
     scene = load_scene(scene_dir)
     print(f"pva-demo: model {model.path}: {model.info.arch}, N={model.views}, D={','.join(map(str, model.info.depths))}; provider {model.provider}", file=sys.stderr)
@@ -112,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     report = fuse_result(result, scene, os.path.join(rec_dir, "fused.ply"), FusionOptions())
     t_run = time.perf_counter() - t1
     metrics = score(scene_dir, result, report.xyz)
-    summary = {"seed": args.seed, "views": args.views, "size": list(size), "model": model.path, "provider": model.provider,
+    summary = {"seed": args.seed, "mix": args.mix, "rig": args.rig, "views": args.views, "size": list(size), "model": model.path, "provider": model.provider,
                "points": report.points, "seconds": {"generate": t_gen, "reconstruct": t_run}, **metrics}
     write_bytes_atomic(os.path.join(out, "summary.json"), (json.dumps(summary, indent=1) + "\n").encode())
     c = metrics["cloud"] or {}

@@ -17,10 +17,12 @@ def test_demo_runs_and_reports_metrics(tmp_path):
     save_checkpoint(tmp_path / "m.ckpt", build_model(ModelConfig(arch="vamvsnet", views=3, depths=(16,), cost_sign=-1)), epoch=0)
     run_cmd("pva-export", str(tmp_path / "m.ckpt"))
     out = tmp_path / "demo"
-    proc = run_cmd("pva-demo", "--onnx", str(tmp_path / "m.onnx"), "-o", str(out), "--views", "4", "--size", "128x96", "--levels", "2")
+    proc = run_cmd("pva-demo", "--onnx", str(tmp_path / "m.onnx"), "-o", str(out), "--views", "4", "--size", "128x96", "--levels", "2", "--mix", "holdout", "--rig", "walk")
     assert "F-score" in proc.stdout and "median relative error" in proc.stdout
     summary = json.loads((out / "summary.json").read_text())
     assert summary["tau"] > 0 and summary["depth_maps"]["pixels"] > 0
+    assert (summary["mix"], summary["rig"]) == ("holdout", "walk")
+    assert json.loads((out / "scene" / "scene.json").read_text())["rig"] == "walk"
     assert (out / "reconstruction" / "fused.ply").exists()
     assert (out / "reconstruction" / "preview" / "00000000.png").exists()
     again = run_cmd("pva-demo", "--onnx", str(tmp_path / "m.onnx"), "-o", str(out), check=False)
