@@ -130,6 +130,11 @@ class GatedAggregation(nn.Module):
         term = (gate.reshape(n_src, b, 1, gate.shape[2], h, w) + 1) * s
         return term.sum(0), 1.0 / n_src
 
+    @staticmethod
+    def batched_gain(num_src: int) -> float:
+        """The gain that :meth:`forward_batched` returns."""
+        return 1.0 / num_src
+
 
 class VarianceAggregation(nn.Module):
     """MVSNet's variance over the reference and all sources."""
@@ -163,3 +168,8 @@ class VarianceAggregation(nn.Module):
         vsum = warped.sum(0) + ref_volume
         vsq = sum_square(warped, 0) + ref_volume * ref_volume
         return vsq * float(n) - vsum * vsum, 1.0 / (n * n)
+
+    @staticmethod
+    def batched_gain(num_src: int) -> float:
+        """The gain that :meth:`forward_batched` returns."""
+        return 1.0 / ((num_src + 1) ** 2)

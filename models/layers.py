@@ -220,6 +220,110 @@ def plane_conv3d(chunks: list[torch.Tensor], weight: torch.Tensor, stride: int =
     return out
 
 
+def _stream_conv3d(weight: torch.Tensor, stride: int, bias: torch.Tensor | None):
+    """:func:`plane_conv3d` as a consumer of chunks that arrive one by one:
+    returns ``push(chunk_or_None) -> list of finished output chunks`` (None
+    ends the volume). An output chunk is formed as soon as its neighbour's
+    taps exist, so at most two chunks' taps are alive at a time."""
+    co = weight.shape[0]
+    zb = torch.zeros(co, dtype=weight.dtype, device=weight.device)
+    state = {"prev": None, "cur": None}
+    if stride == 1:
+        wcat = torch.cat([weight[:, :, 0], weight[:, :, 1], weight[:, :, 2]], 0)
+        bcat = None if bias is None else torch.cat([zb, bias, zb])
+
+        def push(c):
+            prev, cur = state["prev"], state["cur"]
+            y = None if c is None else _taps(c, wcat, 3, bias=bcat)
+            out = []
+            if cur is not None:  # finish the chunk before this one
+                t0, t1, t2 = cur[:, :, 0], cur[:, :, 1], cur[:, :, 2]
+                before = prev[:, -1:, 0] if prev is not None else _zero_plane(t0)
+                after = y[:, :1, 2] if y is not None else _zero_plane(t2)
+                out.append(t1 + torch.cat([before, t0[:, :-1]], 1) + torch.cat([t2[:, 1:], after], 1))
+            state["prev"], state["cur"] = cur, y
+            return out
+        return push
+    if stride != 2:
+        raise ValueError("plane_conv3d supports strides 1 and 2")
+    zero = torch.zeros_like(weight[:, :, 0])
+    wpair = torch.cat([torch.cat([weight[:, :, 1], weight[:, :, 2]], 1), torch.cat([zero, weight[:, :, 0]], 1)], 0)
+    bpair = None if bias is None else torch.cat([bias, zb])
+
+    def push2(c):
+        if c is None:
+            return []
+        b, dk, ci, h, w = c.shape
+        y = _taps(c.reshape(b, dk // 2, 2 * ci, h, w), wpair, 2, stride=2, bias=bpair)
+        first, second = y[:, :, 0], y[:, :, 1]
+        before = state["cur"][:, -1:, 1] if state["cur"] is not None else _zero_plane(second)
+        state["cur"] = y
+        return [first + torch.cat([before, second[:, :-1]], 1)]
+    return push2
+
+
+def _block_conv(block: nn.Module, gain: float):
+    """(weight, stride, bias, norm) of a ConvGnReLU3D / ConvBnReLU3D with the
+    gain folded into the weight and an eval BatchNorm folded into weight and bias."""
+    conv = block.conv
+    if conv.kernel_size != (3, 3, 3) or conv.padding != (1, 1, 1) or conv.bias is not None:
+        raise ValueError("plane_block expects k=3, padding=1 convs without bias")
+    norm = block.gn if hasattr(block, "gn") else block.bn
+    weight = conv.weight if gain == 1.0 else conv.weight * gain
+    if isinstance(norm, nn.GroupNorm):
+        return weight, conv.stride[0], None, norm
+    scale, shift = bn_affine(norm)
+    return weight * scale.view(-1, 1, 1, 1, 1), conv.stride[0], shift, None
+
+
+class ChunkOrder:
+    """Makes each chunk of a traced graph depend on the previous chunk's
+    finished outputs, so that onnxruntime (whose execution order is a
+    depth-first walk back from the outputs) builds, consumes and frees the
+    chunks one after another instead of building them all first. The tie is
+    ``+ 0 * (one element)`` on a tiny tensor (the chunk's depth values):
+    exact, and a no-op outside tracing."""
+
+    def __init__(self):
+        self.token = None
+
+    def done(self, tensors: list[torch.Tensor]) -> None:
+        if not torch.jit.is_tracing():
+            return
+        for t in tensors:
+            one = t.reshape(-1)[:1] * 0.0
+            self.token = one if self.token is None else self.token + one
+
+    def tie(self, x: torch.Tensor) -> torch.Tensor:
+        return x if self.token is None or not torch.jit.is_tracing() else x + self.token
+
+
+def plane_blocks_streamed(blocks: list[nn.Module], chunks, gain: float = 1.0, order: ChunkOrder | None = None) -> list[torch.Tensor]:
+    """:func:`plane_block` of several ConvGnReLU3D / ConvBnReLU3D blocks on
+    the same volume, consuming its chunks one at a time (``chunks`` may be a
+    generator): each chunk goes through every block's taps as soon as it is
+    built, so the graph never holds the whole input volume, only the blocks'
+    (fewer-channel) outputs. Same values as :func:`plane_block` per block."""
+    specs = [_block_conv(b, gain) for b in blocks]
+    pushes = [_stream_conv3d(w, st, bias) for w, st, bias, _ in specs]
+    parts: list[list[torch.Tensor]] = [[] for _ in blocks]
+    for c in chunks:
+        finished = []
+        for i, push in enumerate(pushes):
+            ready = push(c)
+            parts[i].extend(ready)
+            finished.extend(ready)
+        if order is not None:  # the next chunk (built when the loop asks) waits for these
+            order.done(finished if finished else [c])
+    for i, push in enumerate(pushes):
+        parts[i].extend(push(None))
+    out = []
+    for (_, _, _, norm), ps in zip(specs, parts):
+        x = ps[0] if len(ps) == 1 else torch.cat(ps, 1)
+        out.append(F.relu(plane_group_norm(x, norm)) if norm is not None else F.relu(x))
+    return out
+
+
 def plane_deconv3d(x, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
     """``conv_transpose3d(x, weight, bias, stride=2, padding=1, output_padding=1)``
     (k=3) of depth-major x [B, D, Ci, H, W] -> [B, 2D, Co, 2H, 2W]. ``x`` may be

@@ -9,7 +9,7 @@ from .aggregation import GatedAggregation, PixelGate, ReleasedVoxelGate, Varianc
 from .config import ModelConfig
 from .features import FeatureNet, UNetDS2GN
 from .heads import photometric_confidence, soft_argmin
-from .layers import active_formulation
+from .layers import ChunkOrder, active_formulation
 from .regularization import CostRegNet, RegNetUS0GN
 from .warping import sweep_grid, warp_features, warp_planes
 
@@ -124,16 +124,23 @@ class DepthNet(nn.Module):
         srcs = feats[:, 1:].transpose(0, 1).reshape(num_src * b, c, h, w)
         rot = src_rot.transpose(0, 1).reshape(num_src * b, 3, 3)
         trans = src_trans.transpose(0, 1).reshape(num_src * b, 3)
-        chunks, gain = [], 1.0
-        for d0, d1 in bounds:
-            dv = depth_values[:, d0:d1]
-            dk = dv.shape[1]
-            dv = dv.unsqueeze(0).expand(num_src, b, dk).reshape(num_src * b, dk)
-            warped = warp_planes(srcs, sweep_grid(rot, trans, dv, h, w, feats)).view(num_src, b, c, dk, h, w)
-            volume, gain = self.aggregation.forward_batched(ref, warped, num_src)  # volume * gain: [B, C, Dk, h, w]
-            chunks.append(volume.transpose(1, 2))  # depth-major [B, Dk, C, h, w]
+        order = ChunkOrder()
+
+        def chunks():
+            # built lazily: the regulariser's first convs take each chunk's
+            # taps as soon as it exists, so the traced graph (and onnxruntime's
+            # execution order) never holds the whole 32-channel volume
+            for d0, d1 in bounds:
+                dv = order.tie(depth_values[:, d0:d1])
+                dk = dv.shape[1]
+                dv = dv.unsqueeze(0).expand(num_src, b, dk).reshape(num_src * b, dk)
+                warped = warp_planes(srcs, sweep_grid(rot, trans, dv, h, w, feats)).view(num_src, b, c, dk, h, w)
+                volume, _ = self.aggregation.forward_batched(ref, warped, num_src)  # volume * gain: [B, C, Dk, h, w]
+                yield volume.transpose(1, 2)  # depth-major [B, Dk, C, h, w]
+
+        gain = self.aggregation.batched_gain(num_src)
         planes = d if isinstance(d, int) else None
-        cost = self.cost_regularization.forward_planes(chunks, gain, planes) * float(self.config.cost_sign)
+        cost = self.cost_regularization.forward_planes(chunks(), gain, planes, order) * float(self.config.cost_sign)
         # softmax over D spelled out: onnxruntime's Softmax on a non-last axis transposes twice
         e = torch.exp(cost - cost.amax(dim=1, keepdim=True))
         prob = e / e.sum(dim=1, keepdim=True)

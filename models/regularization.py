@@ -5,7 +5,17 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .layers import ConvBnReLU3D, ConvGnReLU3D, deconv3d, plane_block, plane_conv3d, plane_pointwise, split_planes
+from .layers import (
+    ConvBnReLU3D,
+    ConvGnReLU3D,
+    deconv3d,
+    plane_block,
+    ChunkOrder,
+    plane_blocks_streamed,
+    plane_conv3d,
+    plane_pointwise,
+    split_planes,
+)
 
 # Depth planes per chunk of the inputs of the convs that read a whole
 # half-resolution (or finer) volume: bounds their 3-tap (12-phase for
@@ -41,14 +51,19 @@ class RegNetUS0GN(nn.Module):
         y = self.conv11(y) + conv0
         return self.prob(y).squeeze(1)
 
-    def forward_planes(self, chunks: list[torch.Tensor], gain: float = 1.0, planes: int | None = None) -> torch.Tensor:
+    def forward_planes(self, chunks: list[torch.Tensor], gain: float = 1.0, planes: int | None = None, order: ChunkOrder | None = None) -> torch.Tensor:
         """The same function of ``gain * volume``, the volume depth-major
         [B, D, C, H, W] and given as depth chunks (see
-        :func:`pvamvs.models.layers.plane_conv3d`): logits [B, D, H, W].
+        :func:`pvamvs.models.layers.plane_conv3d`), a list or a generator that
+        builds each chunk when asked (the first convs then consume each chunk
+        as it is built; ``order``, when given, is the :class:`ChunkOrder`
+        the generator ties each chunk to): logits [B, D, H, W].
         ``planes``: D when known while tracing (the transposed convs then run in chunks)."""
         half = lambda y, k: split_planes(y, None if planes is None else planes // k, DECONV_CHUNK)  # noqa: E731
-        conv0 = plane_block(self.conv0, chunks, gain)
-        conv1 = plane_block(self.conv1, chunks, gain)
+        conv0, conv1 = plane_blocks_streamed([self.conv0, self.conv1], chunks, gain, order)
+        if order is not None:  # normalise conv0 now, not at the end: its pre-norm parts and the norm's temporaries then die early
+            order.done([conv0])
+            conv1 = order.tie(conv1)
         conv3 = plane_block(self.conv3, half(conv1, 2))
         conv5 = plane_block(self.conv5, [conv3])
         y = plane_block(self.conv7, half(plane_block(self.conv6, [conv5]), 8)) + plane_block(self.conv4, [conv3])
@@ -84,10 +99,10 @@ class CostRegNet(nn.Module):
         y = conv0 + self.conv11(y)
         return self.prob(y).squeeze(1)
 
-    def forward_planes(self, chunks: list[torch.Tensor], gain: float = 1.0, planes: int | None = None) -> torch.Tensor:
+    def forward_planes(self, chunks: list[torch.Tensor], gain: float = 1.0, planes: int | None = None, order: ChunkOrder | None = None) -> torch.Tensor:
         """See :meth:`RegNetUS0GN.forward_planes`."""
         half = lambda y, k: split_planes(y, None if planes is None else planes // k, DECONV_CHUNK)  # noqa: E731
-        conv0 = plane_block(self.conv0, chunks, gain)
+        (conv0,) = plane_blocks_streamed([self.conv0], chunks, gain, order)
         conv2 = plane_block(self.conv2, half(plane_block(self.conv1, half(conv0, 1)), 2))
         conv4 = plane_block(self.conv4, [plane_block(self.conv3, [conv2])])
         y = plane_block(self.conv6, [plane_block(self.conv5, [conv4])])

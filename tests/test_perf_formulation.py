@@ -17,6 +17,7 @@ from pvamvs.models.layers import (
     deconv3d,
     export_formulation,
     plane_block,
+    plane_blocks_streamed,
     plane_conv3d,
     plane_deconv3d,
 )
@@ -74,6 +75,24 @@ def test_plane_blocks_equal_the_torch_blocks(make):
         ref_half = depth_major(blk(0.5 * x))
     assert torch.allclose(out, ref_half, atol=1e-5, rtol=1e-5)
     assert out.shape == ref.shape
+
+
+@pytest.mark.parametrize("split", [[16], [4, 4, 8], [2] * 8])
+def test_streamed_blocks_equal_plane_block(split):
+    torch.manual_seed(4)
+    blocks = [ConvGnReLU3D(6, 8), ConvGnReLU3D(6, 16, stride=2), ConvBnReLU3D(6, 8), ConvBnReLU3D(6, 8, stride=2)]
+    for blk in blocks:
+        for m in blk.modules():
+            if isinstance(m, nn.BatchNorm3d):
+                m.running_mean.normal_()
+                m.running_var.uniform_(0.5, 2)
+        blk.eval()
+    x = depth_major(torch.randn(2, 6, 16, 8, 10))
+    with torch.no_grad():
+        ref = [plane_block(blk, list(torch.split(x, split, 1)), 0.5) for blk in blocks]
+        out = plane_blocks_streamed(blocks, (c for c in torch.split(x, split, 1)), 0.5)
+    for r, o in zip(ref, out):
+        assert torch.allclose(o, r, atol=1e-5, rtol=1e-5)
 
 
 def test_sweep_grid_samples_the_same_pixels_as_the_reference_warp():
