@@ -11,3 +11,35 @@ def masked_l1(depth_est: torch.Tensor, depth_gt: torch.Tensor, mask: torch.Tenso
     if not bool(valid.any()):
         return depth_est.sum() * 0.0
     return F.l1_loss(depth_est[valid], depth_gt[valid])
+
+
+def plane_cross_entropy(prob: torch.Tensor, depth_values: torch.Tensor, depth_gt: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of the probability volume against the ground-truth depth's plane.
+
+    The target puts the ground truth's weight on the two hypotheses around it,
+    split linearly (so it is exact between planes, in either sampling); pixels
+    outside the hypotheses' range are left out. Not in the paper (whose loss is
+    the L1 of the soft-argmin alone): L1 leaves the distribution's spread free,
+    so the 4-plane confidence of an L1-trained model says little; this term makes
+    the distribution peak where the depth is, which is what the confidence
+    threshold of fusion assumes. prob [B,D,H,W], depth_values [B,D] monotonic,
+    depth_gt/mask [B,H,W].
+    """
+    hyp = depth_values
+    if bool((hyp[:, -1] < hyp[:, 0]).any()):
+        hyp, prob = hyp.flip(1), prob.flip(1)
+    b, d = hyp.shape
+    g = depth_gt.reshape(b, -1)
+    # Index of the hypothesis just below each ground-truth depth.
+    lo = torch.searchsorted(hyp.contiguous(), g.contiguous(), right=True) - 1
+    inside = (lo >= 0) & (lo < d - 1) & (mask.reshape(b, -1) > 0.5)
+    if not bool(inside.any()):
+        return prob.sum() * 0.0
+    lo = lo.clamp(0, d - 2)
+    h0, h1 = torch.gather(hyp, 1, lo), torch.gather(hyp, 1, lo + 1)
+    t = ((g - h0) / (h1 - h0)).clamp(0, 1)
+    logp = torch.log(prob.reshape(b, d, -1).clamp_min(1e-12))
+    lp0 = torch.gather(logp, 1, lo.unsqueeze(1)).squeeze(1)
+    lp1 = torch.gather(logp, 1, (lo + 1).unsqueeze(1)).squeeze(1)
+    ce = -((1 - t) * lp0 + t * lp1)
+    return ce[inside].mean()

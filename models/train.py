@@ -31,14 +31,14 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 import torch.distributed as dist
-from pvamvs.runtime.cli_support import add_debug_flag, positive, run_cli
+from pvamvs.runtime.cli_support import add_debug_flag, nonneg_float, positive, run_cli
 from pvamvs.runtime.errors import InputError
 from torch.utils.data import DataLoader, Subset
 
 from .checkpoint import read_checkpoint, save_checkpoint
 from .config import ARCHS, DEFAULT_COST_SIGN, ModelConfig
 from .datasets import FORMATS, Augment
-from .losses import masked_l1
+from .losses import masked_l1, plane_cross_entropy
 from .network import DepthNet
 from .warping import relative_projection
 
@@ -78,6 +78,7 @@ class TrainOptions:
     log_every: int = 20
     resume: str | None = None
     init: str | None = None  # start from these weights (fresh optimizer and schedule)
+    ce_weight: float = 0.0  # weight of plane_cross_entropy added to the paper's L1 (0: the paper's loss)
     keep_epochs: bool = True
     extra: dict = field(default_factory=dict)
 
@@ -365,6 +366,8 @@ def _train(opts: TrainOptions, d: Dist, device: torch.device, log: RunLog) -> li
             batch = to_device(batch, device)
             out = net(*network_inputs(batch))
             loss = masked_l1(out["depth"], batch["depth"], batch["mask"])
+            if opts.ce_weight:
+                loss = loss + opts.ce_weight * plane_cross_entropy(out["prob"], batch["depth_values"], batch["depth"], batch["mask"])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -455,6 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("run")
     g.add_argument("-o", "--out", dest="out_dir", required=True, help="run folder: checkpoints, train.log, metrics.jsonl")
     g.add_argument("--resume", help="checkpoint to continue from, or 'auto' for RUN_DIR/latest.ckpt if present")
+    g.add_argument("--ce-weight", type=nonneg_float, default=0.0, help="add this times the cross-entropy of the probability volume at the ground-truth plane to the L1 loss (default 0: the paper's loss)")
     g.add_argument("--init", metavar="CKPT", help="start from this checkpoint's weights (any N and D; new optimizer and schedule)")
     g.add_argument("--save-every", type=positive(int), help="also write latest.ckpt every N steps")
     g.add_argument("--max-steps", type=positive(int), help="stop after N steps in total (resumable)")

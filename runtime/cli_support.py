@@ -42,6 +42,14 @@ def nonneg_int(text: str) -> int:
     return value
 
 
+def nonneg_float(text: str) -> float:
+    """argparse ``type=``: a finite number >= 0."""
+    value = finite(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
 def finite(text: str) -> float:
     """argparse ``type=``: any finite number."""
     try:

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from pvamvs.models.checkpoint import load_checkpoint, read_checkpoint
-from pvamvs.models.train import TrainOptions, depth_errors, lr_at, main, summarise, train
+from pvamvs.models.losses import plane_cross_entropy
+from pvamvs.models.train import TrainOptions, build_dataset, depth_errors, lr_at, main, network_inputs, summarise, train
 from pvamvs.synthetic import generate_scenes
 
 # Tiny but real: 64x64 crops, D=8, N=3, two 3-view scenes (6 samples).
@@ -116,3 +117,34 @@ def test_bad_input_is_one_line_naming_the_file(data, tmp_path, capsys):
     assert err.startswith(f"pva-train: error: {junk}: ") and "\n" not in err
     with pytest.raises(SystemExit):
         main(["--train-data", data, "-o", str(tmp_path / "o"), "--size", "100x64"])  # not a multiple of 32
+
+
+def test_plane_cross_entropy_targets_the_two_planes_around_the_depth():
+    hyp = torch.tensor([[1.0, 2.0, 3.0, 4.0]])
+    gt = torch.tensor([[[2.25, 3.9], [0.5, 4.5]]])  # the second row is outside the planes
+    p = torch.full((1, 4, 2, 2), 0.25)
+    p[0, :, 0, 0] = torch.tensor([0.0, 0.75, 0.25, 0.0])
+    p[0, :, 0, 1] = torch.tensor([0.0, 0.0, 0.1, 0.9])
+    want = -(0.75 * np.log(0.75) + 0.25 * np.log(0.25) + 0.1 * np.log(0.1) + 0.9 * np.log(0.9)) / 2
+    mask = torch.ones_like(gt)
+    assert float(plane_cross_entropy(p, hyp, gt, mask)) == pytest.approx(want, rel=1e-6)
+    # the same with planes in decreasing order, and masked pixels left out
+    assert float(plane_cross_entropy(p.flip(1), hyp.flip(1), gt, mask)) == pytest.approx(want, rel=1e-6)
+    mask[0, 0, 1] = 0
+    assert float(plane_cross_entropy(p, hyp, gt, mask)) == pytest.approx(-(0.75 * np.log(0.75) + 0.25 * np.log(0.25)), rel=1e-6)
+
+
+def test_cross_entropy_term_sharpens_the_distribution(data, tmp_path):
+    # Same seed and steps; with the term, the mean 4-plane confidence on the
+    # training sample rises more than with the paper's L1 alone.
+    confs = {}
+    for w in (0.0, 1.0):
+        run = tmp_path / f"ce{w}"
+        train(TrainOptions(train_data=data, out_dir=str(run), epochs=1, steps_per_epoch=30, lr=1e-3, ce_weight=w, augment=False, **TINY))
+        model, _, _ = load_checkpoint(run / "latest.ckpt")
+        sample = build_dataset(TrainOptions(train_data=data, out_dir=str(run), augment=False, **TINY), data, None, train=True)[0]
+        batch = {k: torch.from_numpy(v)[None] for k, v in sample.items()}
+        model.eval()
+        with torch.no_grad():
+            confs[w] = float(model(*network_inputs(batch))["confidence"].mean())
+    assert confs[1.0] > confs[0.0] + 0.05, confs
