@@ -189,35 +189,11 @@ def plane_conv3d(chunks: list[torch.Tensor], weight: torch.Tensor, stride: int =
     gives [T1 x[2j] + T2 x[2j+1], T0 x[2j+1]]: out[j] = first[j] + second[j-1].
     Chunks must then hold an even number of planes.
     """
-    co = weight.shape[0]
-    zb = torch.zeros(co, dtype=weight.dtype, device=weight.device)
-    if stride == 1:
-        wcat = torch.cat([weight[:, :, 0], weight[:, :, 1], weight[:, :, 2]], 0)
-        bcat = None if bias is None else torch.cat([zb, bias, zb])  # on the centre tap: once per output
-        ys = [_taps(c, wcat, 3, bias=bcat) for c in chunks]
-        out = []
-        for k, y in enumerate(ys):
-            t0, t1, t2 = y[:, :, 0], y[:, :, 1], y[:, :, 2]
-            prev = ys[k - 1][:, -1:, 0] if k > 0 else _zero_plane(t0)
-            nxt = ys[k + 1][:, :1, 2] if k + 1 < len(ys) else _zero_plane(t2)
-            out.append(t1 + torch.cat([prev, t0[:, :-1]], 1) + torch.cat([t2[:, 1:], nxt], 1))
-        return out
-    if stride != 2:
-        raise ValueError("plane_conv3d supports strides 1 and 2")
-    zero = torch.zeros_like(weight[:, :, 0])
-    wpair = torch.cat([torch.cat([weight[:, :, 1], weight[:, :, 2]], 1), torch.cat([zero, weight[:, :, 0]], 1)], 0)
-    bpair = None if bias is None else torch.cat([bias, zb])
-    ys = []
-    for c in chunks:
-        b, dk, ci, h, w = c.shape
-        pairs = c.reshape(b, dk // 2, 2 * ci, h, w)
-        ys.append(_taps(pairs, wpair, 2, stride=2, bias=bpair))
+    push = _stream_conv3d(weight, stride, bias)
     out = []
-    for k, y in enumerate(ys):
-        first, second = y[:, :, 0], y[:, :, 1]
-        prev = ys[k - 1][:, -1:, 1] if k > 0 else _zero_plane(second)
-        out.append(first + torch.cat([prev, second[:, :-1]], 1))
-    return out
+    for c in chunks:
+        out += push(c)
+    return out + push(None)
 
 
 def _stream_conv3d(weight: torch.Tensor, stride: int, bias: torch.Tensor | None):
@@ -230,7 +206,7 @@ def _stream_conv3d(weight: torch.Tensor, stride: int, bias: torch.Tensor | None)
     state = {"prev": None, "cur": None}
     if stride == 1:
         wcat = torch.cat([weight[:, :, 0], weight[:, :, 1], weight[:, :, 2]], 0)
-        bcat = None if bias is None else torch.cat([zb, bias, zb])
+        bcat = None if bias is None else torch.cat([zb, bias, zb])  # on the centre tap: once per output
 
         def push(c):
             prev, cur = state["prev"], state["cur"]
@@ -433,15 +409,7 @@ def plane_block(block: nn.Module, chunks: list[torch.Tensor], gain: float = 1.0)
             return F.relu(plane_group_norm(plane_deconv3d(x, weight), norm))
         scale, shift = bn_affine(norm)
         return F.relu(plane_deconv3d(x, weight * scale.view(1, -1, 1, 1, 1), shift))
-    conv = block.conv
-    if conv.kernel_size != (3, 3, 3) or conv.padding != (1, 1, 1) or conv.bias is not None:
-        raise ValueError("plane_block expects k=3, padding=1 convs without bias")
-    norm = block.gn if hasattr(block, "gn") else block.bn
-    weight = conv.weight if gain == 1.0 else conv.weight * gain
-    if isinstance(norm, nn.GroupNorm):
-        parts = plane_conv3d(chunks, weight, conv.stride[0])
-        x = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
-        return F.relu(plane_group_norm(x, norm))
-    scale, shift = bn_affine(norm)
-    parts = plane_conv3d(chunks, weight * scale.view(-1, 1, 1, 1, 1), conv.stride[0], shift)
-    return F.relu(parts[0] if len(parts) == 1 else torch.cat(parts, 1))
+    weight, stride, bias, norm = _block_conv(block, gain)
+    parts = plane_conv3d(chunks, weight, stride, bias)
+    x = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
+    return F.relu(x if norm is None else plane_group_norm(x, norm))
