@@ -159,11 +159,7 @@ def check_consistency(
         um[...] = u
         vm[...] = v
         for s, (_, src_depth) in enumerate(sources):
-            if m <= _REMAP_ROW:
-                # Straight into the work array (a row of it is contiguous).
-                cv2.remap(src_depth, um[s : s + 1], vm[s : s + 1], cv2.INTER_LINEAR, dst=dm[s : s + 1], borderMode=cv2.BORDER_CONSTANT)
-            else:
-                dm[s] = remap_flat(src_depth, um[s], vm[s])
+            dm[s] = remap_flat(src_depth, um[s], vm[s])
         ds[...] = dm
         # Back into the reference from [u ds, v ds, ds, 1]: q = d' * [x', y', 1].
         u *= ds

@@ -116,10 +116,10 @@ class GatedAggregation(nn.Module):
             del s, term
         return total.div_(num_src)
 
-    def forward_batched(self, ref: torch.Tensor, warped: torch.Tensor, num_src: int) -> tuple[torch.Tensor, float]:
+    def forward_batched(self, ref: torch.Tensor, warped: torch.Tensor, num_src: int) -> torch.Tensor:
         """The inference formulation: all ``num_src`` sources at once. ``ref`` [B, C, H, W],
-        ``warped`` [S, B, C, Dk, H, W] -> (``sum_i (1 + w_i) s_i`` [B, C, Dk, H, W], 1/S):
-        the volume is the first times the second, a gain the caller folds into
+        ``warped`` [S, B, C, Dk, H, W] -> ``sum_i (1 + w_i) s_i`` [B, C, Dk, H, W]: the
+        volume is this times :meth:`batched_gain`, a gain the caller folds into
         the next (linear) conv."""
         _, b, c, dk, h, w = warped.shape
         n_src = num_src
@@ -128,11 +128,11 @@ class GatedAggregation(nn.Module):
             s = s * s
         gate = self.volumegate(s.reshape(n_src * b, c, dk, h, w))
         term = (gate.reshape(n_src, b, 1, gate.shape[2], h, w) + 1) * s
-        return term.sum(0), 1.0 / n_src
+        return term.sum(0)
 
     @staticmethod
     def batched_gain(num_src: int) -> float:
-        """The gain that :meth:`forward_batched` returns."""
+        """The factor that makes :meth:`forward_batched`'s sum the mean."""
         return 1.0 / num_src
 
 
@@ -160,16 +160,16 @@ class VarianceAggregation(nn.Module):
             vsq = vsq + v * v
         return vsq / n - (vsum / n) ** 2
 
-    def forward_batched(self, ref: torch.Tensor, warped: torch.Tensor, num_src: int) -> tuple[torch.Tensor, float]:
-        """See :meth:`GatedAggregation.forward_batched`: returns
-        (``n * sum v^2 - (sum v)^2``, 1/n^2), whose product is the variance."""
+    def forward_batched(self, ref: torch.Tensor, warped: torch.Tensor, num_src: int) -> torch.Tensor:
+        """See :meth:`GatedAggregation.forward_batched`: returns ``n * sum v^2 -
+        (sum v)^2``, which times :meth:`batched_gain` (1/n^2) is the variance."""
         n = num_src + 1
         ref_volume = ref.unsqueeze(2)
         vsum = warped.sum(0) + ref_volume
         vsq = sum_square(warped, 0) + ref_volume * ref_volume
-        return vsq * float(n) - vsum * vsum, 1.0 / (n * n)
+        return vsq * float(n) - vsum * vsum
 
     @staticmethod
     def batched_gain(num_src: int) -> float:
-        """The gain that :meth:`forward_batched` returns."""
+        """The factor that makes :meth:`forward_batched`'s result the variance."""
         return 1.0 / ((num_src + 1) ** 2)

@@ -135,7 +135,7 @@ class DepthNet(nn.Module):
                 dk = dv.shape[1]
                 dv = dv.unsqueeze(0).expand(num_src, b, dk).reshape(num_src * b, dk)
                 warped = warp_planes(srcs, sweep_grid(rot, trans, dv, h, w, feats)).view(num_src, b, c, dk, h, w)
-                volume, _ = self.aggregation.forward_batched(ref, warped, num_src)  # volume * gain: [B, C, Dk, h, w]
+                volume = self.aggregation.forward_batched(ref, warped, num_src)  # / gain: [B, C, Dk, h, w]
                 yield volume.transpose(1, 2)  # depth-major [B, Dk, C, h, w]
 
         gain = self.aggregation.batched_gain(num_src)

@@ -31,9 +31,10 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 import torch.distributed as dist
+from torch.utils.data import DataLoader, Subset
+
 from pvamvs.runtime.cli_support import add_debug_flag, nonneg_float, positive, run_cli
 from pvamvs.runtime.errors import InputError
-from torch.utils.data import DataLoader, Subset
 
 from .checkpoint import read_checkpoint, save_checkpoint
 from .config import ARCHS, DEFAULT_COST_SIGN, ModelConfig

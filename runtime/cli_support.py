@@ -16,15 +16,22 @@ from .errors import InputError
 EXIT_BAD_INPUT = 2
 
 
+def _number(kind: type, text: str):
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not {'an integer' if kind is int else 'a number'}: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+    return value
+
+
 def positive(kind: type = float) -> Callable[[str], float | int]:
-    """argparse ``type=``: a number of ``kind`` that is > 0 and finite."""
+    """argparse ``type=``: a finite number of ``kind`` that is > 0."""
 
     def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if not value > 0 or not math.isfinite(value):
+        value = _number(kind, text)
+        if not value > 0:
             raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
         return value
 
@@ -33,10 +40,7 @@ def positive(kind: type = float) -> Callable[[str], float | int]:
 
 def nonneg_int(text: str) -> int:
     """argparse ``type=``: an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    value = _number(int, text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
     return value
@@ -44,7 +48,7 @@ def nonneg_int(text: str) -> int:
 
 def nonneg_float(text: str) -> float:
     """argparse ``type=``: a finite number >= 0."""
-    value = finite(text)
+    value = _number(float, text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
     return value
@@ -52,13 +56,7 @@ def nonneg_float(text: str) -> float:
 
 def finite(text: str) -> float:
     """argparse ``type=``: any finite number."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
-    return value
+    return _number(float, text)
 
 
 def available_cpus() -> int:
