@@ -6,7 +6,7 @@ import os
 import sys
 import time
 
-from pvamvs.runtime.cli_support import add_debug_flag, run_cli
+from pvamvs.runtime.cli_support import add_debug_flag, finite, run_cli
 from pvamvs.runtime.errors import InputError
 
 # The released evaluation setting: N=5 views, D=192 planes at each of 3 levels.
@@ -23,6 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--arch", choices=["vamvsnet", "vamvsnet-pixel", "vamvsnet-voxel", "mvsnet"], help="override the architecture detected from the keys")
     p.add_argument("--cost-sign", type=int, choices=[-1, 1], help="override the softmax sign (MVSNet_pytorch +1, PVA-MVSNet -1)")
     p.add_argument("--depth-sampling", choices=["linear", "inverse"], help="default hypothesis sampling recorded for the runtime")
+    p.add_argument("--fusion-conf", type=finite, help="record the photometric threshold calibrated for this model (pva.fusion_conf; fusion uses it when the user gives none)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     add_debug_flag(p)
     return p
@@ -57,9 +58,11 @@ def run(args: argparse.Namespace) -> int:
     depths = parse_depths(args.depths) if args.depths else (config.depths if recorded else DEFAULT_DEPTHS)
     if views < 2:
         raise InputError(None, f"--views must be at least 2, got {views}")
+    if args.fusion_conf is not None and not 0.0 <= args.fusion_conf < 1.0:
+        raise InputError(None, f"--fusion-conf must be in [0, 1), got {args.fusion_conf}")
     print(f"pva-export: {args.checkpoint}: arch {config.arch}, cost sign {config.cost_sign:+d}, N={views}, D={','.join(map(str, depths))}", file=sys.stderr)
     try:
-        info, checks = export_onnx(net, out, views, depths, source_sha256=sha256_of(args.checkpoint))
+        info, checks = export_onnx(net, out, views, depths, source_sha256=sha256_of(args.checkpoint), fusion_conf=args.fusion_conf)
     except RuntimeError as e:
         raise InputError(args.checkpoint, f"export failed verification: {e}") from None
     for c in checks:

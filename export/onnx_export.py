@@ -213,6 +213,7 @@ def export_onnx(
     verify_size: tuple[int, int] = (96, 128),
     formulation: str = "planes",
     feature_cache: bool = True,
+    fusion_conf: float | None = None,
 ) -> tuple[ModelInfo, list[Verification]]:
     """Trace, annotate, check, verify against torch on every distinct D, write atomically.
 
@@ -222,6 +223,8 @@ def export_onnx(
     file is verified against torch's training formulation. ``feature_cache``
     (planes only): format 2, with the optional feature-cache inputs and the
     ``features`` output; without it the file has format 1's exact signature.
+    ``fusion_conf``: the model's calibrated photometric threshold, recorded as
+    ``pva.fusion_conf`` (see :mod:`pvamvs.runtime.model_io`).
     Raises RuntimeError when onnxruntime and torch disagree beyond tolerance.
     """
     if formulation not in FORMULATIONS:
@@ -231,9 +234,11 @@ def export_onnx(
     for d in depths:
         if d <= 0 or d % 8:
             raise ValueError(f"depth plane counts must be positive multiples of 8, got {d}")
+    if fusion_conf is not None and not 0.0 <= fusion_conf < 1.0:
+        raise ValueError(f"fusion_conf must be in [0, 1), got {fusion_conf}")
     net = net.eval()
     cfg = net.config
-    info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, 1, source_sha256)
+    info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, 1, source_sha256, fusion_conf)
 
     trace_h, trace_w = 128, 160
     feeds = example_inputs(views, depths[0], trace_h, trace_w)
@@ -266,7 +271,7 @@ def export_onnx(
                 CACHED_FEATURES: np.zeros((1, views, feats.shape[2], 1, 1), np.float32),
                 FEATURE_GIVEN: np.zeros(views, bool),
             })
-            info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, FEATURE_CACHE_FORMAT, source_sha256)
+            info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, FEATURE_CACHE_FORMAT, source_sha256, fusion_conf)
     model.doc_string = (
         f"pvamvsnet {cfg.arch}: N={views} views, D={','.join(map(str, depths))} per level; "
         "inputs images/src_rot/src_trans/depth_values, outputs depth/confidence (see README)"

@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scene", help="MVSNet-layout scene folder (images/, cams/, pair.txt)")
     p.add_argument("depths", help="folder with depth_est/ and confidence/ (and levels/k/ for --mmp)")
     p.add_argument("-o", "--output", required=True, help="output .ply (binary, x y z red green blue)")
-    p.add_argument("--conf", type=finite, default=0.9, help="photometric threshold: keep confidence > CONF (0.9)")
+    p.add_argument("--conf", type=finite, default=None, help="photometric threshold: keep confidence > CONF (default: the calibrated value of the model named in DEPTHS/summary.json, else 0.9)")
     p.add_argument("--min-views", type=nonneg_int, default=3, help="consistent sources needed (3)")
     p.add_argument("--reproj", type=positive(float), default=1.0, help="reprojection error limit, map pixels (1)")
     p.add_argument("--rel-depth", type=positive(float), default=0.01, help="relative depth difference limit (0.01)")
@@ -87,12 +87,31 @@ def _write_mask(path: str, mask: np.ndarray) -> None:
     write_bytes_atomic(path, buf.tobytes())
 
 
+def model_threshold(depths_dir: str, default: float) -> float:
+    """The photometric threshold recorded for the model that made the maps
+    (pva-infer's summary.json, ``model.fusion_conf``), else ``default``."""
+    path = os.path.join(depths_dir, "summary.json")
+    if not os.path.isfile(path):
+        return default
+    try:
+        with open(path) as f:
+            value = json.load(f).get("model", {}).get("fusion_conf")
+    except (OSError, ValueError, AttributeError):
+        raise InputError(path, "unreadable summary.json; pass --conf to fuse without it") from None
+    if value is None:
+        return default
+    if not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
+        raise InputError(path, f"model.fusion_conf must be a number in [0, 1), got {value!r}; pass --conf")
+    return float(value)
+
+
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     _check_output(args.output)
     for extra in (args.stats,):
         if extra:
             _check_output(extra)
+    conf = model_threshold(args.depths, FusionOptions.conf) if args.conf is None else args.conf
     scene = read_mvsnet_scene(args.scene)
     ids = sorted(scene.views)
     if args.mmp:
@@ -131,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
             say(f"MMP level {k + 1} -> {k}: replaced {rep} of {cand} low-confidence pixels")
 
     opt = FusionOptions(
-        conf=args.conf,
+        conf=conf,
         min_views=args.min_views,
         reproj=args.reproj,
         rel_depth=args.rel_depth,
@@ -164,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
         with atomic_path(args.stats) as tmp:
             with open(tmp, "w") as f:
                 json.dump({"points": int(len(points)), "views": [s.as_dict() for s in stats]}, f, indent=1)
-    print(f"{PROG}: {len(points)} points from {len(stats)} views -> {args.output} ({time.perf_counter() - t0:.2f} s)")
+    print(f"{PROG}: {len(points)} points from {len(stats)} views (confidence > {conf:g}) -> {args.output} ({time.perf_counter() - t0:.2f} s)")
     return 0
 
 

@@ -7,7 +7,7 @@ import os
 import sys
 import time
 
-from .cli_support import add_debug_flag, available_cpus, nonneg_int, run_cli
+from .cli_support import add_debug_flag, available_cpus, finite, nonneg_int, run_cli
 from .errors import InputError
 
 
@@ -28,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=nonneg_int, default=0, help="network and fusion threads (0: onnxruntime's default, one per CPU)")
     p.add_argument("--no-fusion", action="store_true", help="write depth maps only, no point cloud")
     f = p.add_argument_group("fusion (OUT/fused.ply)")
-    f.add_argument("--conf", type=float, default=0.9, help="photometric threshold: keep confidence > this (default 0.9)")
+    f.add_argument("--conf", type=finite, default=None, help="photometric threshold: keep confidence > this (default: the model's calibrated value, else 0.9)")
     f.add_argument("--min-views", type=int, default=3, help="keep pixels consistent in >= this many sources (default 3)")
     f.add_argument("--reproj", type=float, default=1.0, help="geometric check: reprojection error < this, pixels (default 1)")
     f.add_argument("--rel-depth", type=float, default=0.01, help="geometric check: relative depth difference < this (default 0.01)")
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             # Fusion threads: as many as the network's (all CPUs by default).
             fusion = FusionOptions(
-                conf=args.conf,
+                conf=model.info.photometric_threshold(FusionOptions.conf) if args.conf is None else args.conf,
                 min_views=args.min_views,
                 reproj=args.reproj,
                 rel_depth=args.rel_depth,
@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     if fused is not None:
         mmp = f", MMP replaced {fused.mmp_replaced} pixels" if fused.mmp_replaced is not None else ""
         dropped = f", dropped {fused.nonfinite_dropped} non-finite depths" if fused.nonfinite_dropped else ""
-        print(f"pva-infer: fused {fused.points} points into {fused.path}{mmp}{dropped}", file=sys.stderr)
+        print(f"pva-infer: fused {fused.points} points into {fused.path} (confidence > {extra['fusion']['options']['conf']:g}){mmp}{dropped}", file=sys.stderr)
     for v in result.views:
         if v.note:
             print(f"pva-infer: view {v.ref}: {v.note}", file=sys.stderr)

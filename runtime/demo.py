@@ -18,7 +18,7 @@ import numpy as np
 
 from ..synthetic import MIXES, RIGS
 from .bundled import bundled_model_path
-from .cli_support import add_debug_flag, available_cpus, nonneg_int, run_cli
+from .cli_support import add_debug_flag, available_cpus, finite, nonneg_int, run_cli
 from .errors import InputError
 
 DEMO_SEED = 100100  # seeds >= 100000 are never used for training (training/README.md)
@@ -35,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rig", choices=RIGS, default="arc", help="camera rig: object-centred arc (DTU-like) or walk-through (default arc)")
     p.add_argument("--levels", type=int, default=3, help="pyramid levels (default 3)")
     p.add_argument("--onnx", help="model to use instead of the bundled one")
+    p.add_argument("--conf", type=finite, default=None, help="fusion's photometric threshold (default: the model's calibrated value, else 0.9)")
     p.add_argument("--threads", type=nonneg_int, default=0, help="network and fusion threads (0: onnxruntime's default, one per CPU)")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier demo in the output folder")
     add_debug_flag(p)
@@ -112,14 +113,19 @@ def run(args: argparse.Namespace) -> int:
     rec_dir = os.path.join(out, "reconstruction")
     t1 = time.perf_counter()
     result = infer_scene(model, scene, rec_dir, options, Progress(len(scene.reference_ids())))
-    report = fuse_result(result, scene, os.path.join(rec_dir, "fused.ply"), FusionOptions(workers=args.threads or available_cpus()))
+    conf = model.info.photometric_threshold(FusionOptions.conf) if args.conf is None else args.conf
+    try:
+        fusion = FusionOptions(conf=conf, workers=args.threads or available_cpus())
+    except ValueError as e:
+        raise InputError(None, str(e)) from None
+    report = fuse_result(result, scene, os.path.join(rec_dir, "fused.ply"), fusion)
     t_run = time.perf_counter() - t1
     metrics = score(scene_dir, result, report.xyz)
     summary = {"seed": args.seed, "mix": args.mix, "rig": args.rig, "views": args.views, "size": list(size), "model": model.path, "provider": model.provider,
-               "points": report.points, "seconds": {"generate": t_gen, "reconstruct": t_run}, **metrics}
+               "points": report.points, "fusion_conf": conf, "seconds": {"generate": t_gen, "reconstruct": t_run}, **metrics}
     write_bytes_atomic(os.path.join(out, "summary.json"), (json.dumps(summary, indent=1) + "\n").encode())
     c = metrics["cloud"] or {}
-    print(f"pva-demo: {report.points} points in {rec_dir}/fused.ply; previews in {rec_dir}/preview/", file=sys.stderr)
+    print(f"pva-demo: {report.points} points (confidence > {conf:g}) in {rec_dir}/fused.ply; previews in {rec_dir}/preview/", file=sys.stderr)
     print(f"pva-demo: tau = {metrics['tau']:.4g} (0.5% of the median scene depth)")
     if c:
         print(f"  accuracy {c['accuracy']:.4g}  completeness {c['completeness']:.4g}  overall {c['overall']:.4g}")

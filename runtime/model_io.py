@@ -26,7 +26,11 @@ output
 
 metadata_props: ``pva.arch``, ``pva.views``, ``pva.depths`` (comma-separated,
 level 0 first), ``pva.cost_sign``, ``pva.depth_sampling``, ``pva.format``,
-``pva.source_sha256``.
+``pva.source_sha256``; optional ``pva.fusion_conf``: the photometric threshold
+(fusion keeps confidence > it) calibrated for this model's confidence, used
+when the user gives none (a model trained at another D, or differently, puts
+a different share of its probability mass in the 4 planes around its estimate,
+so one fixed threshold does not suit every model).
 """
 from __future__ import annotations
 
@@ -54,8 +58,10 @@ class ModelInfo:
     depth_sampling: str
     format: int
     source_sha256: str = ""
+    fusion_conf: float | None = None
 
     def to_metadata(self) -> dict[str, str]:
+        extra = {} if self.fusion_conf is None else {"pva.fusion_conf": repr(float(self.fusion_conf))}
         return {
             "pva.arch": self.arch,
             "pva.views": str(self.views),
@@ -64,6 +70,7 @@ class ModelInfo:
             "pva.depth_sampling": self.depth_sampling,
             "pva.format": str(self.format),
             "pva.source_sha256": self.source_sha256,
+            **extra,
         }
 
     @classmethod
@@ -81,14 +88,21 @@ class ModelInfo:
                 depth_sampling=meta["pva.depth_sampling"],
                 format=int(meta["pva.format"]),
                 source_sha256=meta.get("pva.source_sha256", ""),
+                fusion_conf=float(meta["pva.fusion_conf"]) if "pva.fusion_conf" in meta else None,
             )
         except ValueError:
-            raise ValueError("bad pva.* metadata (non-integer views, depths, cost sign or format)") from None
+            raise ValueError("bad pva.* metadata (non-integer views, depths, cost sign or format, or non-numeric fusion_conf)") from None
+        if info.fusion_conf is not None and not 0.0 <= info.fusion_conf < 1.0:
+            raise ValueError(f"bad pva.fusion_conf {info.fusion_conf}: a confidence threshold is in [0, 1)")
         if info.format > FORMAT_VERSION:
             raise ValueError(f"model format {info.format} is newer than this runtime's ({FORMAT_VERSION}); upgrade pvamvsnet")
         if info.views < 2 or not info.depths or min(info.depths) <= 0:
             raise ValueError(f"bad pva.* metadata: views {info.views}, depths {info.depths}")
         return info
+
+    def photometric_threshold(self, default: float) -> float:
+        """The fusion threshold to use when the user gives none."""
+        return default if self.fusion_conf is None else self.fusion_conf
 
     def depth_at(self, level: int) -> int:
         """D for a pyramid level; the last value repeats for deeper levels."""

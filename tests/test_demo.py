@@ -39,4 +39,6 @@ def test_bundled_demo_meets_its_recorded_numbers(tmp_path):
     summary = json.loads((tmp_path / "demo" / "summary.json").read_text())
     # the bundled model's recorded demo result is reproduced on this machine
     assert summary["cloud"]["fscore"] == pytest.approx(record["demo"]["fscore"], abs=0.02)
+    # fused at the threshold calibrated for the model (its metadata), as recorded
+    assert summary["fusion_conf"] == record["exported"].get("fusion_conf", 0.9)
     assert "F-score" in proc.stdout

@@ -81,7 +81,7 @@ def test_cli_matches_the_api_and_writes_a_ply(tmp_path, fuse):
     depths, confs = read_depth_folder(dp, scene.cameras)
     api, _, _ = fuse_depth_maps(scene.cameras, depths, confs, None, scene.pairs, FusionOptions())
     assert len(pts) > 1000 and np.array_equal(pts, api)
-    assert f"{len(pts)} points from 6 views" in proc.stdout
+    assert f"{len(pts)} points from 6 views (confidence > " in proc.stdout
     stats = json.loads((tmp_path / "s.json").read_text())
     assert stats["points"] == len(pts) and [v["view"] for v in stats["views"]] == list(range(6))
     # each view's points carry that view's (uniform) image colour

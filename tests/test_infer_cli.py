@@ -139,3 +139,34 @@ def scene_cx(scene_dir):
     from pvamvs.runtime.mvsnet_format import read_cam_file
 
     return read_cam_file(scene_dir / "cams" / "00000002_cam.txt").K[0, 2]
+
+
+def test_model_recorded_threshold_is_the_fusion_default(exported, tmp_path):
+    """pva-export --fusion-conf records the model's threshold; pva-infer and then
+    pva-fuse on pva-infer's folder use it unless --conf is given."""
+    import onnx
+
+    net, _ = exported
+    ck = tmp_path / "t.ckpt"
+    save_checkpoint(ck, net, epoch=0)
+    bad = run_cmd("pva-export", str(ck), "--fusion-conf", "1.5", check=False)
+    assert bad.returncode == 2 and "--fusion-conf must be in [0, 1)" in bad.stderr and bad.stderr.count("\n") == 1
+    run_cmd("pva-export", str(ck), "--fusion-conf", "0.25")
+    meta = {p.key: p.value for p in onnx.load(str(tmp_path / "t.onnx")).metadata_props}
+    assert float(meta["pva.fusion_conf"]) == 0.25
+    scene_dir = write_scene(tmp_path / "scene")
+    out = tmp_path / "out"
+    proc = run_cmd("pva-infer", "--onnx", str(tmp_path / "t.onnx"), str(scene_dir), "-o", str(out), "--min-views", "1")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fusion"]["options"]["conf"] == 0.25 and summary["model"]["fusion_conf"] == 0.25
+    assert "(confidence > 0.25)" in proc.stderr
+    fused = run_cmd("pva-fuse", str(scene_dir), str(out), "-o", str(tmp_path / "f.ply"), "--min-views", "1", "--mmp")
+    assert "(confidence > 0.25)" in fused.stdout
+    # the same rule on the same maps: pva-infer's own cloud
+    assert (tmp_path / "f.ply").read_bytes() == (out / "fused.ply").read_bytes()
+    explicit = run_cmd("pva-fuse", str(scene_dir), str(out), "-o", str(tmp_path / "g.ply"), "--conf", "0.9")
+    assert "(confidence > 0.9)" in explicit.stdout
+    (out / "summary.json").write_text("{not json")
+    broken = run_cmd("pva-fuse", str(scene_dir), str(out), "-o", str(tmp_path / "h.ply"), check=False)
+    assert broken.returncode == 2 and f"{out / 'summary.json'}: unreadable summary.json" in broken.stderr
+    assert broken.stderr.count("\n") == 1 and not (tmp_path / "h.ply").exists()

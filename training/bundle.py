@@ -1,6 +1,6 @@
 """Export a trained checkpoint as the bundled default model and record how it was made.
 
-    python training/bundle.py CKPT [--views 5] [--depths 192] [--seeds 100100,...] [--holdout-seeds 100110,...]
+    python training/bundle.py CKPT [--views 5] [--depths 192] [--fusion-conf 0.5] [--seeds 100100,...] [--holdout-seeds 100110,...]
 
 Writes ``runtime/data/default.onnx`` and ``runtime/data/default.json`` (the
 checkpoint's epoch, config and validation numbers, the training commands, and
@@ -34,13 +34,14 @@ def main() -> int:
     p.add_argument("--views", type=int, help="N of the exported model (default: the checkpoint's)")
     p.add_argument("--depths", help="D of the exported model (default: the checkpoint's)")
     p.add_argument("--runs", default="run1.sh,run2.sh", help="training/ scripts that made the checkpoint, in order")
+    p.add_argument("--fusion-conf", type=float, help="photometric threshold chosen by training/calibrate_conf.py (pva.fusion_conf)")
     args = p.parse_args()
     net, cfg, ckpt = load_checkpoint(args.checkpoint)
     os.makedirs(DATA, exist_ok=True)
     out = os.path.join(DATA, "default.onnx")
     views = args.views or cfg.views
     depths = tuple(int(d) for d in args.depths.split(",")) if args.depths else cfg.depths
-    info, checks = export_onnx(net, out, views, depths, source_sha256=sha256_of(args.checkpoint))
+    info, checks = export_onnx(net, out, views, depths, source_sha256=sha256_of(args.checkpoint), fusion_conf=args.fusion_conf)
 
     def demo(seed: int, *extra: str) -> dict:
         with tempfile.TemporaryDirectory() as tmp:
@@ -64,7 +65,7 @@ def main() -> int:
         "epoch": ckpt.get("epoch"),
         "config": cfg.to_dict(),
         "validation": ckpt.get("val"),
-        "exported": {"views": views, "depths": list(depths)},
+        "exported": {"views": views, "depths": list(depths), "fusion_conf": args.fusion_conf},
         "training_commands": [
             open(os.path.join(REPO, "training", name)).read().split("exec ", 1)[-1].strip() for name in args.runs.split(",")
         ],

@@ -1,0 +1,65 @@
+"""Choose a model's photometric fusion threshold on tuning scenes (recorded as ``pva.fusion_conf``).
+
+    python training/calibrate_conf.py MODEL.onnx [--cases 100103:demo:arc,...] [--confs 0.9,0.7,...]
+
+For each tuning scene (seed:mix:rig; seeds kept apart from every scene that
+README or default.json reports), the model infers every view once (3 levels,
+as pva-demo), then the maps are fused at each threshold and the cloud scored
+as pva-demo scores it. Prints one line per scene and threshold and the mean
+F-score per threshold; the threshold to record is the best mean (ties: the
+higher threshold, which keeps the cloud cleaner).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+
+import numpy as np
+
+from pvamvs.fusion.filter_fuse import FusionOptions
+from pvamvs.runtime.demo import score
+from pvamvs.runtime.fuse_step import fuse_result
+from pvamvs.runtime.onnx_model import DepthModel
+from pvamvs.runtime.pipeline import InferOptions, infer_scene
+from pvamvs.runtime.progress import Progress
+from pvamvs.runtime.scene_loader import load_scene
+from pvamvs.synthetic.generate import generate_scene
+
+TUNING = "100103:demo:arc,100104:demo:arc,100105:demo:arc,100113:holdout:walk,100114:holdout:walk,100115:holdout:arc"
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("onnx")
+    p.add_argument("--cases", default=TUNING, help=f"seed:mix:rig, comma-separated (default {TUNING})")
+    p.add_argument("--confs", default="0.9,0.8,0.7,0.6,0.5,0.4,0.3")
+    p.add_argument("--threads", type=int, default=0)
+    args = p.parse_args()
+    model = DepthModel(args.onnx, threads=args.threads)
+    confs = [float(c) for c in args.confs.split(",")]
+    fscores = {c: [] for c in confs}
+    for case in args.cases.split(","):
+        seed, mix, rig = case.split(":")
+        with tempfile.TemporaryDirectory() as tmp:
+            generate_scene(os.path.join(tmp, "scene"), int(seed), n_views=10, size=(320, 256), rig=rig, mix=mix,
+                           depth_num=model.info.depths[0], overwrite=True)
+            scene = load_scene(os.path.join(tmp, "scene"))
+            result = infer_scene(model, scene, os.path.join(tmp, "rec"), InferOptions(levels=3, overwrite=True),
+                                 Progress(len(scene.reference_ids())))
+            for c in confs:
+                rep = fuse_result(result, scene, os.path.join(tmp, "fused.ply"), FusionOptions(conf=c, workers=os.cpu_count() or 1))
+                m = score(os.path.join(tmp, "scene"), result, rep.xyz)["cloud"] or {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
+                fscores[c].append(m["fscore"])
+                print(f"{seed} {mix} {rig} conf > {c:g}: {rep.points} points, P {m['precision']:.3f} R {m['recall']:.3f} F {m['fscore']:.3f}", flush=True)
+    means = {c: float(np.mean(f)) for c, f in fscores.items()}
+    for c in confs:
+        print(f"conf > {c:g}: mean F {means[c]:.4f}")
+    best = max(confs, key=lambda c: (round(means[c], 3), c))
+    print(f"best: {best:g}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
