@@ -6,8 +6,9 @@ For each tuning scene (seed:mix:rig; seeds kept apart from every scene that
 README or default.json reports), the model infers every view once (3 levels,
 as pva-demo), then the maps are fused at each threshold and the cloud scored
 as pva-demo scores it. Prints one line per scene and threshold and the mean
-F-score per threshold; the threshold to record is the best mean (ties: the
-higher threshold, which keeps the cloud cleaner).
+F-score per threshold; the threshold to record is the highest one whose mean
+F-score is within ``--slack`` (0.002) of the best mean: below it the F-score
+plateaus, and a higher threshold keeps the cloud cleaner.
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ def main() -> int:
     p.add_argument("onnx")
     p.add_argument("--cases", default=TUNING, help=f"seed:mix:rig, comma-separated (default {TUNING})")
     p.add_argument("--confs", default="0.9,0.8,0.7,0.6,0.5,0.4,0.3")
+    p.add_argument("--slack", type=float, default=0.002)
     p.add_argument("--threads", type=int, default=0)
     args = p.parse_args()
     model = DepthModel(args.onnx, threads=args.threads)
@@ -56,7 +58,8 @@ def main() -> int:
     means = {c: float(np.mean(f)) for c, f in fscores.items()}
     for c in confs:
         print(f"conf > {c:g}: mean F {means[c]:.4f}")
-    best = max(confs, key=lambda c: (round(means[c], 3), c))
+    top = max(means.values())
+    best = max(c for c in confs if means[c] >= top - args.slack)
     print(f"best: {best:g}")
     return 0
 
