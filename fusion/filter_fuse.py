@@ -192,13 +192,16 @@ def _fuse_view(ref, listed, maps, cams, prepared, conf, images, opt):
     photo = finite_c & (conf > np.float32(opt.conf))
     valid = finite_d & (depth > 0)
     cand = valid if opt.geo_all_pixels else (valid & photo)
-    ys, xs = np.nonzero(cand)
-    d_c = depth[ys, xs]
+    # Row-major like np.nonzero, a few times faster on a 2-D mask.
+    flat = np.flatnonzero(cand)
+    ys = flat // depth.shape[1]
+    xs = flat - ys * depth.shape[1]
+    d_c = depth.reshape(-1)[flat]
     counts, sums = check_consistency(
         cams[ref], xs, ys, d_c, [(cams[s], prepared[s]) for s in used], opt.reproj, opt.rel_depth
     )
     geo_c = counts >= opt.min_views
-    keep = geo_c & photo[ys, xs]
+    keep = geo_c & photo.reshape(-1)[flat]
     # Float32 sum then a float64 division by the count, as the reference averages.
     fused = (sums[keep] + d_c[keep]) / (counts[keep].astype(np.int64) + 1)
     kx, ky = xs[keep], ys[keep]

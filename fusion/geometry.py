@@ -10,7 +10,7 @@ that source when
 with ``(x', y')`` the reprojected pixel and ``d'`` its depth in the reference.
 
 Conventions (those of MVSNet_pytorch's ``eval.py``, which the golden cloud comes
-from, so that this module reproduces it bit for bit):
+from):
 
 * pixel ``(x, y)`` is the point ``(x, y)`` of the image plane of the camera whose
   ``K`` belongs to the depth map (no half-pixel shift); ``cv2.remap`` uses the same
@@ -21,6 +21,21 @@ from, so that this module reproduces it bit for bit):
   the float32-rounded source coordinates;
 * the reprojected depth and pixel are rounded to float32 before the tests; the
   relative depth test is done in float32.
+
+What is exact and what is not. The float64 geometry is arranged for speed (one
+composed 3x4 matrix per direction and source, applied to ``[x, y, 1, 1/d]`` and
+``[h0, h1, h2, h2/d_src]``), so its float64 values differ from the reference's in
+the last bits; the values rounded to float32 (the sampling coordinates, x', y', d')
+are the reference's except when a float64 value lies within those last bits of a
+float32 rounding boundary, which did not happen on the golden temple cloud (18,744
+points, identical to the last bit) nor on the tests' and the bench's clouds
+(identical to ``fusion.naive``). Given those float32 values, the two tests decide
+exactly as the reference's: the reprojection error is computed in float32 and
+trusted only outside 1e-5 of the threshold (the reference's float64 test is redone
+inside), and ``|d' - d| < T`` uses the float32 ``T`` with ``fl32(a / d) < tol``
+exactly when ``a < T``. A zero depth sample (outside the source image) never counts;
+the reference counts it only if the source camera centre itself reprojects onto the
+pixel within tolerance, which needs a scene point at the source camera.
 
 Public functions (plain NumPy):
 
@@ -39,6 +54,7 @@ Public functions (plain NumPy):
 """
 from __future__ import annotations
 
+import threading
 from typing import Sequence
 
 import cv2
@@ -46,10 +62,9 @@ import numpy as np
 
 from ..runtime.camera import Camera
 
-# Pixel-source pairs per block: bounds the temporaries (a dozen float64 arrays of
-# this many elements, a few MB) whatever the map size; about the L2 size, where
-# measured fastest (4x fewer or more elements: 10-50% slower).
-BLOCK_ELEMENTS = 1 << 16
+# Pixels per chunk: each source is checked on a chunk of pixels at a time (under
+# cv2.remap's 32767 limit); about 1.5 MB of work arrays. 6k to 24k measured the same.
+CHUNK = 12288
 
 # cv2.remap refuses maps with a side >= SHRT_MAX; flat pixel lists are folded into
 # rows of this width.
@@ -100,6 +115,79 @@ def remap_flat(image: np.ndarray, u: np.ndarray, v: np.ndarray, border: int = cv
     return out.reshape((rows * width,) + image.shape[2:])[:n]
 
 
+def _transforms(ref: Camera, cams: Sequence[Camera]) -> tuple[np.ndarray, np.ndarray]:
+    """``[pixel_transform(ref, c) for c in cams]`` and ``[pixel_transform(c, ref) ...]``
+    stacked, [S,3,4] each: the same products, each camera's inverses taken once."""
+    S = len(cams)
+    K_r, E_r = _f32_factors(ref)
+    Ks = np.stack([c.K for c in cams]).astype(np.float32)
+    Es = np.stack([c.extrinsic for c in cams]).astype(np.float32)
+    k_inv_r = np.eye(4)
+    k_inv_r[:3, :3] = np.linalg.inv(K_r).astype(np.float64)
+    e_inv_r = np.linalg.inv(E_r)
+    k_inv_s = np.zeros((S, 4, 4))
+    k_inv_s[:, 3, 3] = 1.0
+    k_inv_s[:, :3, :3] = np.linalg.inv(Ks)
+    e_inv_s = np.linalg.inv(Es)
+    k_r = np.eye(4)
+    k_r[:3, :3] = K_r
+    fwd = np.empty((S, 3, 4))
+    back = np.empty((S, 3, 4))
+    k_s = np.eye(4)
+    for s in range(S):
+        k_s[:3, :3] = Ks[s]
+        fwd[s] = (k_s @ (Es[s] @ e_inv_r).astype(np.float64) @ k_inv_r)[:3]
+        back[s] = (k_r @ (E_r @ e_inv_s[s]).astype(np.float64) @ k_inv_s[s])[:3]
+    return fwd, back
+
+
+def _rel_threshold(d32: np.ndarray, rel_depth: float) -> np.ndarray | None:
+    """float32 ``T`` with ``fl32(a / d) < tol  <=>  a < T`` for every float32 ``a >= 0``
+    (``tol = float32(rel_depth)``), i.e. the reference's relative-depth test as one
+    comparison; ``None`` where the depths or ``tol`` are outside the range it is exact on.
+
+    ``fl32(a / d)`` reaches ``tol`` once ``a / d`` passes the midpoint ``mid`` between
+    ``tol`` and the float32 below it (at ``mid`` itself the tie goes to the even one), so
+    ``T`` is the first float32 at or above ``mid * d`` -- a product of 25 and 24 bits,
+    exact in float64.
+    """
+    tol = np.float32(rel_depth)
+    if not (1e-30 < tol < 1e3) or d32.size == 0:
+        return None
+    if not (np.all(d32 > np.float32(1e-30)) and np.all(d32 < np.float32(1e30))):
+        return None  # also catches NaN
+    below = np.nextafter(tol, np.float32(0))
+    mid = (np.float64(below) + np.float64(tol)) / 2
+    p = d32.astype(np.float64) * mid
+    t = p.astype(np.float32)
+    up = t < p
+    if int(tol.view(np.int32)) & 1:  # odd tol: a tie rounds down to `below`, a == p fails
+        up |= t == p
+    t.view(np.int32)[...] += up  # the next float32 up (t > 0)
+    return t
+
+
+_tls = threading.local()
+
+
+def _work_arrays(c: int) -> dict:
+    # Allocated once per thread and reused by every call (fresh arrays cost page
+    # faults on each view); about 120 bytes per chunk pixel, 2 MB at CHUNK.
+    w = getattr(_tls, "work", None)
+    if w is None or w["c"] != c:
+        w = {
+            "c": c,
+            "r": np.empty((4, c)),
+            "h": np.empty((4, c)),
+            "q": np.empty((3, c)),
+            "w": np.empty(c),
+            "f32": [np.empty(c, np.float32) for _ in range(6)],
+            "ok": [np.empty(c, bool) for _ in range(2)],
+        }
+        _tls.work = w
+    return w
+
+
 def check_consistency(
     ref_camera: Camera,
     x: np.ndarray,
@@ -114,82 +202,92 @@ def check_consistency(
     n = int(np.shape(x)[0])
     counts = np.zeros(n, np.int32)
     sums = np.zeros(n, np.float32) if want_sum else None
-    n_src = len(sources)
-    if n == 0 or n_src == 0:
+    if n == 0 or len(sources) == 0:
         return counts, sums
-    fwd = np.stack([pixel_transform(ref_camera, cam) for cam, _ in sources])  # [S,3,4]
-    back = np.stack([pixel_transform(cam, ref_camera) for cam, _ in sources])
-    tol_rel = np.float32(rel_depth)
-    # sqrt(e) < reproj  <=>  e < reproj**2 (saves a pass over every pixel-source pair).
+    fwd, back = _transforms(ref_camera, [cam for cam, _ in sources])
+    x64, y64 = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    x32, y32 = x64.astype(np.float32), y64.astype(np.float32)
+    d32 = np.asarray(depth, np.float32)
     tol_px2 = float(reproj) ** 2
-    B = max(1, min(n, BLOCK_ELEMENTS // n_src))
-    # Every work array is allocated once per call and reused by each block (fresh
-    # arrays cost page faults); a view's last block uses their leading part.
-    ray = np.empty((4, B))
-    h, q, back_in = np.empty((n_src, 3, B)), np.empty((n_src, 3, B)), np.empty((n_src, 4, B))
-    back_in[:, 3] = 1.0
-    w, err, tmp = (np.empty((n_src, B)) for _ in range(3))
-    u32, v32, d_src, zr, rel = (np.empty((n_src, B), np.float32) for _ in range(5))
-    ok, ok2 = np.empty((n_src, B), bool), np.empty((n_src, B), bool)
-    for lo in range(0, n, B):
-        hi = min(n, lo + B)
-        m = hi - lo
-        xb = np.asarray(x[lo:hi], dtype=np.float64)
-        yb = np.asarray(y[lo:hi], dtype=np.float64)
-        d32 = np.asarray(depth[lo:hi], dtype=np.float32)
-        r = ray[:, :m]
-        r[2] = d32
-        np.multiply(xb, r[2], out=r[0])
-        np.multiply(yb, r[2], out=r[1])
-        r[3] = 1.0
-        hm, qm, bi = h[:, :, :m], q[:, :, :m], back_in[:, :, :m]
-        wm, em, tm = w[:, :m], err[:, :m], tmp[:, :m]
-        um, vm, dm, zm, rm = u32[:, :m], v32[:, :m], d_src[:, :m], zr[:, :m], rel[:, :m]
-        okm, ok2m = ok[:, :m], ok2[:, :m]
-        # h = d_src * [u, v, 1]: one stacked product, which NumPy runs as S small
-        # ones; a single big one wakes OpenBLAS's threads, whose spinning then slows
-        # everything else.
-        np.matmul(fwd, r, out=hm)
-        u, v, ds = bi[:, 0], bi[:, 1], bi[:, 2]
-        # One division and two products instead of two divisions (the costliest
-        # step); the float32 coordinates remap sees are the same.
-        np.divide(1.0, hm[:, 2], out=wm)
-        np.multiply(hm[:, 0], wm, out=u)
-        np.multiply(hm[:, 1], wm, out=v)
-        um[...] = u
-        vm[...] = v
-        for s, (_, src_depth) in enumerate(sources):
-            dm[s] = remap_flat(src_depth, um[s], vm[s])
-        ds[...] = dm
-        # Back into the reference from [u ds, v ds, ds, 1]: q = d' * [x', y', 1].
-        u *= ds
-        v *= ds
-        np.matmul(back, bi, out=qm)
-        z = qm[:, 2]
-        np.divide(1.0, z, out=wm)
-        # x', y' and d' rounded to float32 before the tests, as the reference does.
-        np.multiply(qm[:, 0], wm, out=um, casting="unsafe")
-        np.multiply(qm[:, 1], wm, out=vm, casting="unsafe")
-        zm[...] = z
-        np.subtract(um, xb, out=em)
-        em *= em
-        np.subtract(vm, yb, out=tm)
-        tm *= tm
-        em += tm
-        np.less(em, tol_px2, out=okm)
-        np.subtract(zm, d32, out=rm)
-        np.abs(rm, out=rm)
-        rm /= d32
-        np.less(rm, tol_rel, out=ok2m)
-        okm &= ok2m
-        counts[lo:hi] = okm.sum(axis=0, dtype=np.int32)
-        if sums is not None:
-            # NumPy reduces over the leading axis source by source, in order: the
-            # float32 sum is the reference's exactly.
-            np.logical_not(okm, out=ok2m)
-            np.copyto(zm, 0, where=ok2m)
-            np.add.reduce(zm, axis=0, out=sums[lo:hi])
+    # The float32 reprojection test needs pixel coordinates exact in float32.
+    band = 1e-30 < tol_px2 < 1e30 and np.array_equal(x32, x64) and np.array_equal(y32, y64)
+    thr = _rel_threshold(d32, rel_depth)
+    work = _work_arrays(CHUNK)
+    work["r"][2] = 1.0
+    chunk = -(-n // -(-n // CHUNK))  # equal chunks of at most CHUNK
+    # Pairs that miss the source (zero or NaN samples) become inf/NaN and fail the
+    # tests, silently.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for lo in range(0, n, chunk):
+            sl = slice(lo, min(n, lo + chunk))
+            _check_chunk(
+                fwd, back, sources, x64[sl], y64[sl], x32[sl], y32[sl], d32[sl],
+                None if thr is None else thr[sl], float(reproj), band, np.float32(rel_depth),
+                counts[sl], None if sums is None else sums[sl], work,
+            )  # fmt: skip
     return counts, sums
+
+
+def _check_chunk(fwd, back, sources, x64, y64, x32, y32, d32, thr, reproj, band, tol_rel, counts, sums, work):
+    m = x32.shape[0]
+    tol_px2 = reproj * reproj
+    r = work["r"][:, :m]
+    h, q, w = work["h"][:, :m], work["q"][:, :m], work["w"][:m]
+    u32, v32, ds, dp, e, t = (a[:m] for a in work["f32"])
+    ok, ok2 = (a[:m] for a in work["ok"])
+    px2_lo, px2_hi = np.float32(tol_px2 * (1 - 1e-5)), np.float32(tol_px2 * (1 + 1e-5))
+    # [x, y, 1, 1/d]: the reference's [x d, y d, d, 1] divided by d, for every source.
+    r[0] = x32
+    r[1] = y32
+    np.divide(1.0, d32, out=r[3], dtype=np.float64)
+    k = h[3]
+    for s, (_, src_depth) in enumerate(sources):
+        # h[:3] = (d_src / d) [u, v, 1]; the float32 (u, v) are the reference's.
+        np.matmul(fwd[s], r, out=h[:3])
+        np.divide(1.0, h[2], out=w)
+        np.multiply(h[0], w, out=u32, casting="unsafe")
+        np.multiply(h[1], w, out=v32, casting="unsafe")
+        cv2.remap(src_depth, u32.reshape(1, m), v32.reshape(1, m), cv2.INTER_LINEAR, dst=ds.reshape(1, m))
+        # The reference goes back from [u ds, v ds, ds, 1] = (ds / h2) [h0, h1, h2, k]
+        # with k = h2 / ds, so q = back @ [h0, h1, h2, k] = k d' [x', y', 1].
+        np.divide(h[2], ds, out=k)
+        np.matmul(back[s], h, out=q)
+        np.divide(1.0, q[2], out=w)
+        # x', y' and d' rounded to float32 before the tests, as the reference does.
+        np.multiply(q[0], w, out=u32, casting="unsafe")
+        np.multiply(q[1], w, out=v32, casting="unsafe")
+        np.divide(q[2], k, out=dp, casting="unsafe")
+        # The reference's test is sqrt(e) < reproj with e in float64 from the float32
+        # x', y'; away from the threshold, e < reproj**2 decides the same.
+        if band:
+            # e in float32: within 4 float32 roundings (2.4e-7) of the float64 value,
+            # so its decision is the reference's except within 1e-5 of the threshold,
+            # where the reference's test is redone.
+            np.subtract(u32, x32, out=e)
+            e *= e
+            np.subtract(v32, y32, out=t)
+            t *= t
+            e += t
+            np.less(e, px2_lo, out=ok)
+            np.less(e, px2_hi, out=ok2)
+            if np.count_nonzero(ok2) != np.count_nonzero(ok):
+                (i,) = np.nonzero(ok2 & ~ok)
+                ok[i] = np.sqrt((u32[i] - x64[i]) ** 2 + (v32[i] - y64[i]) ** 2) < reproj
+        else:
+            np.less(np.sqrt((u32 - x64) ** 2 + (v32 - y64) ** 2), reproj, out=ok)
+        # |d' - d| in float32 as the reference, then one comparison with the exact
+        # threshold (or the reference's division where it has none).
+        cv2.absdiff(dp, d32, dst=t)
+        if thr is not None:
+            np.less(t, thr, out=ok2)
+        else:
+            t /= d32
+            np.less(t, tol_rel, out=ok2)
+        ok &= ok2
+        counts += ok
+        if sums is not None:
+            # In source order, in float32, as the reference sums.
+            cv2.add(sums, dp, dst=sums, mask=ok.view(np.uint8))
 
 
 def backproject(camera: Camera, x: np.ndarray, y: np.ndarray, depth: np.ndarray) -> np.ndarray:

@@ -3,11 +3,13 @@ implementation against the straightforward one, the geometric test's thresholds,
 non-finite depths, options, colours."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
 from pvamvs.fusion.colors import sample_colors
 from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps, map_camera
+from pvamvs.fusion import geometry
 from pvamvs.fusion.geometry import backproject, check_consistency, prepare_depth
 from pvamvs.fusion.naive import naive_fuse
 from pvamvs.fusion.testscene import make_scene, perturb
@@ -219,3 +221,95 @@ def test_options_are_validated():
     ):
         with pytest.raises(ValueError):
             FusionOptions(**bad)
+
+
+def _reference_check(cam, xs, ys, d, sources, reproj, rel_depth):
+    """MVSNet_pytorch's reprojection (fusion.naive's) on a pixel list: counts and sums."""
+    K_r, E_r = cam.K.astype(np.float32), cam.extrinsic.astype(np.float32)
+    xs, ys, d = np.asarray(xs, np.float64), np.asarray(ys, np.float64), np.asarray(d, np.float32)
+    counts = np.zeros(len(xs), np.int32)
+    sums = np.zeros(len(xs), np.float32)
+    for src_cam, src in sources:
+        K_s, E_s = src_cam.K.astype(np.float32), src_cam.extrinsic.astype(np.float32)
+        pts = np.linalg.inv(K_r) @ (np.vstack([xs, ys, np.ones_like(xs)]) * d)
+        proj = K_s @ ((E_s @ np.linalg.inv(E_r)) @ np.vstack([pts, np.ones_like(xs)]))[:3]
+        uv = proj[:2] / proj[2:3]
+        sampled = cv2.remap(src, uv[0].astype(np.float32)[None], uv[1].astype(np.float32)[None], cv2.INTER_LINEAR)[0]
+        back = np.linalg.inv(K_s) @ (np.vstack([uv, np.ones_like(xs)]) * sampled)
+        back = (E_r @ np.linalg.inv(E_s)) @ np.vstack([back, np.ones_like(xs)])
+        d_back = back[2].astype(np.float32)
+        pr = K_r @ back[:3]
+        xb, yb = (pr[0] / pr[2]).astype(np.float32), (pr[1] / pr[2]).astype(np.float32)
+        ok = (np.sqrt((xb - xs) ** 2 + (yb - ys) ** 2) < reproj) & (np.abs(d_back - d) / d < np.float32(rel_depth))
+        counts += ok
+        sums += np.where(ok, d_back, np.float32(0))
+    return counts, sums
+
+
+@pytest.mark.parametrize("case", ["pixels", "half_pixels", "nonpositive_depth"])
+def test_kernel_decides_as_the_reference(noisy, case, monkeypatch):
+    """check_consistency's shortcuts (float32 reprojection error with the reference's
+    test redone near the threshold, the relative test as one comparison) and their
+    fallbacks against the reference's formula; the pixel list spans several chunks."""
+    monkeypatch.setattr(geometry, "CHUNK", 1000)
+    scene, depths, _ = noisy
+    ref = 4
+    cam, d = scene.cameras[ref], depths[ref]
+    ys, xs = np.nonzero(np.isfinite(d) & (d > 0))
+    dd = d[ys, xs]
+    srcs = [(scene.cameras[s], prepare_depth(depths[s])) for s in scene.pairs[ref]]
+    x, y = xs, ys
+    if case == "half_pixels":
+        x, y = xs + 0.5, ys + 0.25  # not float32-exact: the float64 reprojection test
+    elif case == "nonpositive_depth":
+        dd = dd.copy()
+        dd[::97] = -dd[::97]  # no exact relative threshold: the reference's division
+    counts, sums = check_consistency(cam, x, y, dd, srcs, 1.0, 0.01)
+    ref_counts, ref_sums = _reference_check(cam, x, y, dd, srcs, 1.0, 0.01)
+    assert len(xs) > 3000 and counts.sum() > len(xs)
+    assert np.array_equal(counts, ref_counts) and np.array_equal(sums, ref_sums)
+
+
+def test_kernel_ties_at_the_thresholds(noisy):
+    """Thresholds equal to pairs' own reprojection error or relative depth difference
+    (ties, where only the exact tests decide right), many of them."""
+    scene, depths, _ = noisy
+    ref = 4
+    cam, d = scene.cameras[ref], depths[ref]
+    ys, xs = np.nonzero(np.isfinite(d) & (d > 0))
+    dd = d[ys, xs]
+    src = [(scene.cameras[scene.pairs[ref][0]], prepare_depth(depths[scene.pairs[ref][0]]))]
+    # The reference's error and relative difference per pixel, from the same formula.
+    K, E = cam.K.astype(np.float32), cam.extrinsic.astype(np.float32)
+    Ks, Es = src[0][0].K.astype(np.float32), src[0][0].extrinsic.astype(np.float32)
+    x0, y0, one = xs.astype(np.float64), ys.astype(np.float64), np.ones(len(xs))
+    pts = np.linalg.inv(K) @ (np.vstack([x0, y0, one]) * dd)
+    proj = Ks @ ((Es @ np.linalg.inv(E)) @ np.vstack([pts, one]))[:3]
+    uv = proj[:2] / proj[2:3]
+    smp = cv2.remap(src[0][1], uv[0].astype(np.float32)[None], uv[1].astype(np.float32)[None], cv2.INTER_LINEAR)[0]
+    back = (E @ np.linalg.inv(Es)) @ np.vstack([np.linalg.inv(Ks) @ (np.vstack([uv, one]) * smp), one])
+    pr = K @ back[:3]
+    err = np.sqrt(((pr[0] / pr[2]).astype(np.float32) - x0) ** 2 + ((pr[1] / pr[2]).astype(np.float32) - y0) ** 2)
+    rd = np.abs(back[2].astype(np.float32) - dd) / dd
+    fin = np.isfinite(err) & np.isfinite(rd) & (err < 5) & (rd < 0.1)
+    rng = np.random.default_rng(0)
+    for i in rng.choice(np.flatnonzero(fin), 25, replace=False):
+        for reproj, rel in ((float(err[i]), 1.0), (100.0, float(rd[i]))):
+            c, s = check_consistency(cam, xs, ys, dd, src, reproj, rel)
+            rc, rs = _reference_check(cam, xs, ys, dd, src, reproj, rel)
+            assert np.array_equal(c, rc) and np.array_equal(s, rs), (reproj, rel)
+
+
+def test_relative_threshold_is_the_division():
+    from pvamvs.fusion.geometry import _rel_threshold
+
+    rng = np.random.default_rng(5)
+    d = np.concatenate([rng.uniform(0.1, 2000, 20000), 2.0 ** rng.integers(-20, 20, 2000)]).astype(np.float32)
+    for tol in (0.01, 0.005, 0.003, 0.5, 0.25, 1.0, 0.3, 1e-4):
+        t = _rel_threshold(d, tol)
+        tol32 = np.float32(tol)
+        for step in range(-3, 4):
+            a = (t.view(np.int32) + step).view(np.float32)
+            assert np.array_equal(a / d < tol32, a < t), (tol, step)
+    assert _rel_threshold(np.array([1.0, 0.0], np.float32), 0.01) is None
+    assert _rel_threshold(np.array([1.0, np.nan], np.float32), 0.01) is None
