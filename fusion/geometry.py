@@ -172,7 +172,7 @@ _tls = threading.local()
 
 def _work_arrays(c: int) -> dict:
     # Allocated once per thread and reused by every call (fresh arrays cost page
-    # faults on each view); about 120 bytes per chunk pixel, 2 MB at CHUNK.
+    # faults on each view); about 120 bytes per chunk pixel, 1.5 MB at CHUNK.
     w = getattr(_tls, "work", None)
     if w is None or w["c"] != c:
         w = {
