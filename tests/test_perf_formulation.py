@@ -122,6 +122,22 @@ def test_planes_formulation_equals_training_formulation(arch):
     assert torch.allclose(out["prob"], ref["prob"], atol=1e-4)
 
 
+@pytest.mark.parametrize("arch", ["mvsnet", "vamvsnet"])
+def test_per_plane_warping_equals_chunk_warping(arch):
+    """Warping and aggregating plane by plane inside a chunk (the default) is
+    the chunk-at-once computation, sample for sample."""
+    torch.manual_seed(0)
+    net = build_model(ModelConfig(arch=arch, views=3, depths=(16,), cost_sign=DEFAULT_COST_SIGN[arch])).eval()
+    feeds = example_inputs(3, 16, 64, 96, seed=4)
+    args = [torch.from_numpy(feeds[k]) for k in INPUTS]
+    with torch.no_grad():
+        assert net.warp_per_plane and net.aggregation.depth_local
+        per_plane = net.forward_planes(*args)
+        net.warp_per_plane = False
+        chunked = net.forward_planes(*args)
+    assert torch.equal(per_plane["depth"], chunked["depth"]) and torch.equal(per_plane["prob"], chunked["prob"])
+
+
 def test_training_mode_keeps_the_training_formulation():
     net = build_model(ModelConfig(arch="mvsnet", views=2, depths=(8,), cost_sign=1))
     with pytest.raises(RuntimeError, match="inference"):
