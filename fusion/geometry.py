@@ -54,7 +54,6 @@ Public functions (plain NumPy):
 """
 from __future__ import annotations
 
-import threading
 from typing import Sequence
 
 import cv2
@@ -167,25 +166,16 @@ def _rel_threshold(d32: np.ndarray, rel_depth: float) -> np.ndarray | None:
     return t
 
 
-_tls = threading.local()
-
-
 def _work_arrays(c: int) -> dict:
-    # Allocated once per thread and reused by every call (fresh arrays cost page
-    # faults on each view); about 120 bytes per chunk pixel, 1.5 MB at CHUNK.
-    w = getattr(_tls, "work", None)
-    if w is None or w["c"] != c:
-        w = {
-            "c": c,
-            "r": np.empty((4, c)),
-            "h": np.empty((4, c)),
-            "q": np.empty((3, c)),
-            "w": np.empty(c),
-            "f32": [np.empty(c, np.float32) for _ in range(6)],
-            "ok": [np.empty(c, bool) for _ in range(2)],
-        }
-        _tls.work = w
-    return w
+    """Work arrays for chunks of ``c`` pixels, about 120 bytes per pixel (1.5 MB at
+    CHUNK); allocated once per call and reused by every chunk and source."""
+    return {
+        "h": np.empty((4, c)),
+        "q": np.empty((3, c)),
+        "w": np.empty(c),
+        "f32": [np.empty(c, np.float32) for _ in range(6)],
+        "ok": [np.empty(c, bool) for _ in range(2)],
+    }
 
 
 def check_consistency(
@@ -212,82 +202,86 @@ def check_consistency(
     # The float32 reprojection test needs pixel coordinates exact in float32.
     band = 1e-30 < tol_px2 < 1e30 and np.array_equal(x32, x64) and np.array_equal(y32, y64)
     thr = _rel_threshold(d32, rel_depth)
-    work = _work_arrays(CHUNK)
-    work["r"][2] = 1.0
     chunk = -(-n // -(-n // CHUNK))  # equal chunks of at most CHUNK
+    work = _work_arrays(chunk)
+    # [x, y, 1, 1/d]: the reference's [x d, y d, d, 1] divided by d, for every source.
+    r = np.empty((4, n))
+    r[0] = x32
+    r[1] = y32
+    r[2] = 1.0
+    np.divide(1.0, d32, out=r[3], dtype=np.float64)
     # Pairs that miss the source (zero or NaN samples) become inf/NaN and fail the
     # tests, silently.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for lo in range(0, n, chunk):
-            sl = slice(lo, min(n, lo + chunk))
-            _check_chunk(
-                fwd, back, sources, x64[sl], y64[sl], x32[sl], y32[sl], d32[sl],
-                None if thr is None else thr[sl], float(reproj), band, np.float32(rel_depth),
-                counts[sl], None if sums is None else sums[sl], work,
-            )  # fmt: skip
+        # Source-major: one source depth map stays in cache while every chunk of
+        # pixels samples it (cycling through all sources per chunk made the
+        # samples cache misses). Each pixel still sums its sources in order.
+        for s, (_, src_depth) in enumerate(sources):
+            for lo in range(0, n, chunk):
+                sl = slice(lo, min(n, lo + chunk))
+                _check_pair(
+                    fwd[s], back[s], src_depth, r[:, sl], x64[sl], y64[sl], x32[sl], y32[sl], d32[sl],
+                    None if thr is None else thr[sl], float(reproj), band, np.float32(rel_depth),
+                    counts[sl], None if sums is None else sums[sl], work,
+                )  # fmt: skip
     return counts, sums
 
 
-def _check_chunk(fwd, back, sources, x64, y64, x32, y32, d32, thr, reproj, band, tol_rel, counts, sums, work):
+def _check_pair(fwd_s, back_s, src_depth, r, x64, y64, x32, y32, d32, thr, reproj, band, tol_rel, counts, sums, work):
+    """One source against one chunk of reference pixels (``r`` = their [x, y, 1, 1/d])."""
     m = x32.shape[0]
     tol_px2 = reproj * reproj
-    r = work["r"][:, :m]
     h, q, w = work["h"][:, :m], work["q"][:, :m], work["w"][:m]
     u32, v32, ds, dp, e, t = (a[:m] for a in work["f32"])
     ok, ok2 = (a[:m] for a in work["ok"])
     px2_lo, px2_hi = np.float32(tol_px2 * (1 - 1e-5)), np.float32(tol_px2 * (1 + 1e-5))
-    # [x, y, 1, 1/d]: the reference's [x d, y d, d, 1] divided by d, for every source.
-    r[0] = x32
-    r[1] = y32
-    np.divide(1.0, d32, out=r[3], dtype=np.float64)
     k = h[3]
-    for s, (_, src_depth) in enumerate(sources):
-        # h[:3] = (d_src / d) [u, v, 1]; the float32 (u, v) are the reference's.
-        np.matmul(fwd[s], r, out=h[:3])
-        np.divide(1.0, h[2], out=w)
-        np.multiply(h[0], w, out=u32, casting="unsafe")
-        np.multiply(h[1], w, out=v32, casting="unsafe")
-        cv2.remap(src_depth, u32.reshape(1, m), v32.reshape(1, m), cv2.INTER_LINEAR, dst=ds.reshape(1, m))
-        # The reference goes back from [u ds, v ds, ds, 1] = (ds / h2) [h0, h1, h2, k]
-        # with k = h2 / ds, so q = back @ [h0, h1, h2, k] = k d' [x', y', 1].
-        np.divide(h[2], ds, out=k)
-        np.matmul(back[s], h, out=q)
-        np.divide(1.0, q[2], out=w)
-        # x', y' and d' rounded to float32 before the tests, as the reference does.
-        np.multiply(q[0], w, out=u32, casting="unsafe")
-        np.multiply(q[1], w, out=v32, casting="unsafe")
-        np.divide(q[2], k, out=dp, casting="unsafe")
-        # The reference's test is sqrt(e) < reproj with e in float64 from the float32
-        # x', y'; away from the threshold, e < reproj**2 decides the same.
-        if band:
-            # e in float32: within 4 float32 roundings (2.4e-7) of the float64 value,
-            # so its decision is the reference's except within 1e-5 of the threshold,
-            # where the reference's test is redone.
-            np.subtract(u32, x32, out=e)
-            e *= e
-            np.subtract(v32, y32, out=t)
-            t *= t
-            e += t
-            np.less(e, px2_lo, out=ok)
-            np.less(e, px2_hi, out=ok2)
-            if np.count_nonzero(ok2) != np.count_nonzero(ok):
-                (i,) = np.nonzero(ok2 & ~ok)
-                ok[i] = np.sqrt((u32[i] - x64[i]) ** 2 + (v32[i] - y64[i]) ** 2) < reproj
-        else:
-            np.less(np.sqrt((u32 - x64) ** 2 + (v32 - y64) ** 2), reproj, out=ok)
-        # |d' - d| in float32 as the reference, then one comparison with the exact
-        # threshold (or the reference's division where it has none).
-        cv2.absdiff(dp, d32, dst=t)
-        if thr is not None:
-            np.less(t, thr, out=ok2)
-        else:
-            t /= d32
-            np.less(t, tol_rel, out=ok2)
-        ok &= ok2
-        counts += ok
-        if sums is not None:
-            # In source order, in float32, as the reference sums.
-            cv2.add(sums, dp, dst=sums, mask=ok.view(np.uint8))
+    # h[:3] = (d_src / d) [u, v, 1]; the float32 (u, v) are the reference's.
+    np.matmul(fwd_s, r, out=h[:3])
+    np.divide(1.0, h[2], out=w)
+    np.multiply(h[0], w, out=u32, casting="unsafe")
+    np.multiply(h[1], w, out=v32, casting="unsafe")
+    cv2.remap(src_depth, u32.reshape(1, m), v32.reshape(1, m), cv2.INTER_LINEAR, dst=ds.reshape(1, m))
+    # The reference goes back from [u ds, v ds, ds, 1] = (ds / h2) [h0, h1, h2, k]
+    # with k = h2 / ds, so q = back @ [h0, h1, h2, k] = k d' [x', y', 1].
+    np.divide(h[2], ds, out=k)
+    np.matmul(back_s, h, out=q)
+    np.divide(1.0, q[2], out=w)
+    # x', y' and d' rounded to float32 before the tests, as the reference does.
+    np.multiply(q[0], w, out=u32, casting="unsafe")
+    np.multiply(q[1], w, out=v32, casting="unsafe")
+    np.divide(q[2], k, out=dp, casting="unsafe")
+    # The reference's test is sqrt(e) < reproj with e in float64 from the float32
+    # x', y'; away from the threshold, e < reproj**2 decides the same.
+    if band:
+        # e in float32: within 4 float32 roundings (2.4e-7) of the float64 value,
+        # so its decision is the reference's except within 1e-5 of the threshold,
+        # where the reference's test is redone.
+        np.subtract(u32, x32, out=e)
+        e *= e
+        np.subtract(v32, y32, out=t)
+        t *= t
+        e += t
+        np.less(e, px2_lo, out=ok)
+        np.less(e, px2_hi, out=ok2)
+        if np.count_nonzero(ok2) != np.count_nonzero(ok):
+            (i,) = np.nonzero(ok2 & ~ok)
+            ok[i] = np.sqrt((u32[i] - x64[i]) ** 2 + (v32[i] - y64[i]) ** 2) < reproj
+    else:
+        np.less(np.sqrt((u32 - x64) ** 2 + (v32 - y64) ** 2), reproj, out=ok)
+    # |d' - d| in float32 as the reference, then one comparison with the exact
+    # threshold (or the reference's division where it has none).
+    cv2.absdiff(dp, d32, dst=t)
+    if thr is not None:
+        np.less(t, thr, out=ok2)
+    else:
+        t /= d32
+        np.less(t, tol_rel, out=ok2)
+    ok &= ok2
+    counts += ok
+    if sums is not None:
+        # In source order, in float32, as the reference sums.
+        cv2.add(sums, dp, dst=sums, mask=ok.view(np.uint8))
 
 
 def backproject(camera: Camera, x: np.ndarray, y: np.ndarray, depth: np.ndarray) -> np.ndarray:
