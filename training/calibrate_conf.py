@@ -51,7 +51,7 @@ def main() -> int:
             result = infer_scene(model, scene, os.path.join(tmp, "rec"), InferOptions(levels=3, overwrite=True),
                                  Progress(len(scene.reference_ids())))
             for c in confs:
-                rep = fuse_result(result, scene, os.path.join(tmp, "fused.ply"), FusionOptions(conf=c, workers=os.cpu_count() or 1))
+                rep = fuse_result(result, scene, os.path.join(tmp, "fused.ply"), FusionOptions(conf=c))
                 m = score(os.path.join(tmp, "scene"), result, rep.xyz)["cloud"] or {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
                 fscores[c].append(m["fscore"])
                 print(f"{seed} {mix} {rig} conf > {c:g}: {rep.points} points, P {m['precision']:.3f} R {m['recall']:.3f} F {m['fscore']:.3f}", flush=True)
