@@ -8,6 +8,7 @@ import time
 
 from pvamvs.runtime.cli_support import add_debug_flag, finite, run_cli
 from pvamvs.runtime.errors import InputError
+from pvamvs.runtime.model_io import check_fusion_conf
 
 # The released evaluation setting: N=5 views, D=192 planes at each of 3 levels.
 DEFAULT_VIEWS = 5
@@ -58,8 +59,11 @@ def run(args: argparse.Namespace) -> int:
     depths = parse_depths(args.depths) if args.depths else (config.depths if recorded else DEFAULT_DEPTHS)
     if views < 2:
         raise InputError(None, f"--views must be at least 2, got {views}")
-    if args.fusion_conf is not None and not 0.0 <= args.fusion_conf < 1.0:
-        raise InputError(None, f"--fusion-conf must be in [0, 1), got {args.fusion_conf}")
+    if args.fusion_conf is not None:
+        try:
+            check_fusion_conf(args.fusion_conf, "--fusion-conf")
+        except ValueError as e:
+            raise InputError(None, str(e)) from None
     print(f"pva-export: {args.checkpoint}: arch {config.arch}, cost sign {config.cost_sign:+d}, N={views}, D={','.join(map(str, depths))}", file=sys.stderr)
     try:
         info, checks = export_onnx(net, out, views, depths, source_sha256=sha256_of(args.checkpoint), fusion_conf=args.fusion_conf)

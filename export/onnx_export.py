@@ -27,6 +27,7 @@ from pvamvs.runtime.model_io import (
     INPUTS,
     OUTPUTS,
     SIZE_MULTIPLE,
+    check_fusion_conf,
     ModelInfo,
 )
 
@@ -234,8 +235,8 @@ def export_onnx(
     for d in depths:
         if d <= 0 or d % 8:
             raise ValueError(f"depth plane counts must be positive multiples of 8, got {d}")
-    if fusion_conf is not None and not 0.0 <= fusion_conf < 1.0:
-        raise ValueError(f"fusion_conf must be in [0, 1), got {fusion_conf}")
+    if fusion_conf is not None:
+        check_fusion_conf(fusion_conf)
     net = net.eval()
     cfg = net.config
     info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, 1, source_sha256, fusion_conf)

@@ -27,6 +27,7 @@ from ..runtime.cli_support import (
 )
 from ..runtime.errors import InputError
 from ..runtime.images import load_image
+from ..runtime.model_io import check_fusion_conf
 from ..runtime.mvsnet_format import read_mvsnet_scene
 from .depth_io import read_depth_folder, read_levels
 from .filter_fuse import FusionOptions, fuse_depth_maps, map_camera
@@ -100,9 +101,10 @@ def model_threshold(depths_dir: str, default: float) -> float:
         raise InputError(path, "unreadable summary.json; pass --conf to fuse without it") from None
     if value is None:
         return default
-    if not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
-        raise InputError(path, f"model.fusion_conf must be a number in [0, 1), got {value!r}; pass --conf")
-    return float(value)
+    try:
+        return check_fusion_conf(value, "model.fusion_conf")
+    except ValueError as e:
+        raise InputError(path, f"{e}; pass --conf") from None
 
 
 def run(args: argparse.Namespace) -> int:

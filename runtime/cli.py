@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
             # Fusion in one thread: its kernel is short NumPy/OpenCV passes, and a
             # second thread measured no faster on 2 CPUs (bench/bench_fusion.py).
             fusion = FusionOptions(
-                conf=model.info.photometric_threshold(FusionOptions.conf) if args.conf is None else args.conf,
+                conf=model.info.photometric_threshold(args.conf, FusionOptions.conf),
                 min_views=args.min_views,
                 reproj=args.reproj,
                 rel_depth=args.rel_depth,
@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     if fused is not None:
         mmp = f", MMP replaced {fused.mmp_replaced} pixels" if fused.mmp_replaced is not None else ""
         dropped = f", dropped {fused.nonfinite_dropped} non-finite depths" if fused.nonfinite_dropped else ""
-        print(f"pva-infer: fused {fused.points} points into {fused.path} (confidence > {extra['fusion']['options']['conf']:g}){mmp}{dropped}", file=sys.stderr)
+        print(f"pva-infer: fused {fused.points} points into {fused.path} (confidence > {fusion.conf:g}){mmp}{dropped}", file=sys.stderr)
     for v in result.views:
         if v.note:
             print(f"pva-infer: view {v.ref}: {v.note}", file=sys.stderr)

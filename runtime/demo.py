@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     rec_dir = os.path.join(out, "reconstruction")
     t1 = time.perf_counter()
     result = infer_scene(model, scene, rec_dir, options, Progress(len(scene.reference_ids())))
-    conf = model.info.photometric_threshold(FusionOptions.conf) if args.conf is None else args.conf
+    conf = model.info.photometric_threshold(args.conf, FusionOptions.conf)
     try:
         fusion = FusionOptions(conf=conf)  # one thread, as pva-infer
     except ValueError as e:

@@ -49,6 +49,13 @@ SIZE_MULTIPLE = 32
 REQUIRED_KEYS = ("pva.arch", "pva.views", "pva.depths", "pva.cost_sign", "pva.depth_sampling", "pva.format")
 
 
+def check_fusion_conf(value, name: str = "fusion_conf") -> float:
+    """``value`` as a photometric threshold, a number in [0, 1); ValueError naming ``name`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
+        raise ValueError(f"{name} must be in [0, 1), got {value!r}")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class ModelInfo:
     arch: str
@@ -92,16 +99,18 @@ class ModelInfo:
             )
         except ValueError:
             raise ValueError("bad pva.* metadata (non-integer views, depths, cost sign or format, or non-numeric fusion_conf)") from None
-        if info.fusion_conf is not None and not 0.0 <= info.fusion_conf < 1.0:
-            raise ValueError(f"bad pva.fusion_conf {info.fusion_conf}: a confidence threshold is in [0, 1)")
+        if info.fusion_conf is not None:
+            check_fusion_conf(info.fusion_conf, "pva.fusion_conf")
         if info.format > FORMAT_VERSION:
             raise ValueError(f"model format {info.format} is newer than this runtime's ({FORMAT_VERSION}); upgrade pvamvsnet")
         if info.views < 2 or not info.depths or min(info.depths) <= 0:
             raise ValueError(f"bad pva.* metadata: views {info.views}, depths {info.depths}")
         return info
 
-    def photometric_threshold(self, default: float) -> float:
-        """The fusion threshold to use when the user gives none."""
+    def photometric_threshold(self, given: float | None, default: float) -> float:
+        """The fusion threshold: the user's (``given``), else this model's, else ``default``."""
+        if given is not None:
+            return given
         return default if self.fusion_conf is None else self.fusion_conf
 
     def depth_at(self, level: int) -> int:
