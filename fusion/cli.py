@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--voxel", type=positive(float), default=None, help="down-sample the cloud to one point per voxel")
     p.add_argument(
-        "--workers", type=nonneg_int, default=1, help="reference views fused at once, in threads (default 1: on 2 CPUs a second thread measured no faster; 0: one per CPU)"
+        "--workers", type=nonneg_int, default=0, help="reference views fused at once, in threads (default 0: one per CPU)"
     )
     p.add_argument("--save-masks", metavar="DIR", help="write %%08d_{photo,geo,final}.png masks here")
     p.add_argument("--stats", metavar="JSON", help="write per-view statistics here")

@@ -41,6 +41,7 @@ in the same order); ``images``, when a callable, is then called from those threa
 """
 from __future__ import annotations
 
+import queue
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Sequence, Union
@@ -49,7 +50,7 @@ import numpy as np
 
 from ..runtime.camera import Camera
 from .colors import sample_colors
-from .geometry import backproject, check_consistency, prepare_depth
+from .geometry import CHUNK, Workspace, backproject, check_consistency, prepare_depth
 from .resample import upsample_bilinear
 from .voxel import voxel_downsample
 
@@ -160,8 +161,18 @@ def fuse_depth_maps(
     needed = {s for r in refs for s in pairs[r] if s in maps and s != r}
     prepared = {v: prepare_depth(maps[v]) for v in needed}
 
+    # One workspace per thread, reused view after view (see geometry.Workspace).
+    spaces: queue.SimpleQueue = queue.SimpleQueue()
+    largest = max((maps[r].size for r in refs), default=1)
+    for _ in range(max(1, min(opt.workers, len(refs)))):
+        spaces.put(Workspace(min(CHUNK, largest)))
+
     def one_view(ref: int) -> tuple[np.ndarray, np.ndarray, ViewStats]:
-        return _fuse_view(ref, pairs[ref], maps, cams, prepared, confs[ref], images, opt)
+        ws = spaces.get()
+        try:
+            return _fuse_view(ref, pairs[ref], maps, cams, prepared, confs[ref], images, opt, ws)
+        finally:
+            spaces.put(ws)
 
     if opt.workers > 1 and len(refs) > 1:
         with ThreadPoolExecutor(max_workers=opt.workers) as pool:
@@ -176,7 +187,7 @@ def fuse_depth_maps(
     return points, colors, stats
 
 
-def _fuse_view(ref, listed, maps, cams, prepared, conf, images, opt):
+def _fuse_view(ref, listed, maps, cams, prepared, conf, images, opt, workspace):
     depth = maps[ref]
     conf = _as_map(conf, "confidence", ref)
     if opt.upsample > 1:
@@ -198,7 +209,7 @@ def _fuse_view(ref, listed, maps, cams, prepared, conf, images, opt):
     xs = flat - ys * depth.shape[1]
     d_c = depth.reshape(-1)[flat]
     counts, sums = check_consistency(
-        cams[ref], xs, ys, d_c, [(cams[s], prepared[s]) for s in used], opt.reproj, opt.rel_depth
+        cams[ref], xs, ys, d_c, [(cams[s], prepared[s]) for s in used], opt.reproj, opt.rel_depth, workspace=workspace
     )
     geo_c = counts >= opt.min_views
     keep = geo_c & photo.reshape(-1)[flat]

@@ -43,11 +43,12 @@ Public functions (plain NumPy):
     A depth map ready to be sampled as a source: contiguous float32, non-finite
     values turned into NaN so that any bilinear sample touching one fails the test.
 
-``check_consistency(ref_camera, x, y, depth, sources, reproj, rel_depth, *, want_sum=True)
-        -> (counts int32 [N], depth_sum float32 [N] | None)``
+``check_consistency(ref_camera, x, y, depth, sources, reproj, rel_depth, *, want_sum=True,
+        workspace=None) -> (counts int32 [N], depth_sum float32 [N] | None)``
     For N reference pixels, how many of ``sources`` (a sequence of
     ``(Camera, prepared depth map)``) each is consistent with, and the sum (in source
     order, float32) of the reprojected depths over the consistent sources.
+    ``workspace`` (a :class:`Workspace`, one per thread) lends it its work arrays.
 
 ``backproject(camera, x, y, depth) -> float64 [N,3]``
     World coordinates of pixels ``(x, y)`` at ``depth``.
@@ -61,13 +62,16 @@ import numpy as np
 
 from ..runtime.camera import Camera
 
-# Pixels per chunk: each source is checked on a chunk of pixels at a time (under
-# cv2.remap's 32767 limit); about 1.5 MB of work arrays. 6k to 24k measured the same.
-CHUNK = 12288
+# Pixels per chunk: each chunk of pixels is checked against one source at a time.
+# Large chunks keep the Python calls per pixel few, which is what lets two fusion
+# threads run at once (with 12k-pixel chunks the second thread only added GIL
+# contention); about 200 bytes of work arrays per pixel (13 MB at CHUNK).
+CHUNK = 65536
 
-# cv2.remap refuses maps with a side >= SHRT_MAX; flat pixel lists are folded into
-# rows of this width.
-_REMAP_ROW = 8192
+# cv2.remap refuses maps with a side >= SHRT_MAX; flat pixel lists are sampled in
+# rows of at most this width (one row per call: OpenCV parallelises a multi-row
+# remap on its own threads, which then compete with the fusion threads).
+_REMAP_ROW = 32000
 
 
 def _f32_factors(cam: Camera) -> tuple[np.ndarray, np.ndarray]:
@@ -140,7 +144,7 @@ def _transforms(ref: Camera, cams: Sequence[Camera]) -> tuple[np.ndarray, np.nda
     return fwd, back
 
 
-def _rel_threshold(d32: np.ndarray, rel_depth: float) -> np.ndarray | None:
+def _rel_threshold(d32: np.ndarray, rel_depth: float, work: Workspace | None = None) -> np.ndarray | None:
     """float32 ``T`` with ``fl32(a / d) < tol  <=>  a < T`` for every float32 ``a >= 0``
     (``tol = float32(rel_depth)``), i.e. the reference's relative-depth test as one
     comparison; ``None`` where the depths or ``tol`` are outside the range it is exact on.
@@ -148,7 +152,7 @@ def _rel_threshold(d32: np.ndarray, rel_depth: float) -> np.ndarray | None:
     ``fl32(a / d)`` reaches ``tol`` once ``a / d`` passes the midpoint ``mid`` between
     ``tol`` and the float32 below it (at ``mid`` itself the tie goes to the even one), so
     ``T`` is the first float32 at or above ``mid * d`` -- a product of 25 and 24 bits,
-    exact in float64.
+    exact in float64. With ``work``, the result and the scratch are its arrays.
     """
     tol = np.float32(rel_depth)
     if not (1e-30 < tol < 1e3) or d32.size == 0:
@@ -157,25 +161,40 @@ def _rel_threshold(d32: np.ndarray, rel_depth: float) -> np.ndarray | None:
         return None  # also catches NaN
     below = np.nextafter(tol, np.float32(0))
     mid = (np.float64(below) + np.float64(tol)) / 2
-    p = d32.astype(np.float64) * mid
-    t = p.astype(np.float32)
-    up = t < p
+    m = d32.shape[0]
+    if work is None:
+        p, t, up, tie = np.empty(m), np.empty(m, np.float32), np.empty(m, bool), np.empty(m, bool)
+    else:
+        p, t, (up, tie) = work.h[0, :m], work.thr[:m], (a[:m] for a in work.ok)
+    np.multiply(d32, mid, out=p, dtype=np.float64)
+    t[...] = p
+    np.less(t, p, out=up)
     if int(tol.view(np.int32)) & 1:  # odd tol: a tie rounds down to `below`, a == p fails
-        up |= t == p
+        np.equal(t, p, out=tie)
+        up |= tie
     t.view(np.int32)[...] += up  # the next float32 up (t > 0)
     return t
 
 
-def _work_arrays(c: int) -> dict:
-    """Work arrays for chunks of ``c`` pixels, about 120 bytes per pixel (1.5 MB at
-    CHUNK); allocated once per call and reused by every chunk and source."""
-    return {
-        "h": np.empty((4, c)),
-        "q": np.empty((3, c)),
-        "w": np.empty(c),
-        "f32": [np.empty(c, np.float32) for _ in range(6)],
-        "ok": [np.empty(c, bool) for _ in range(2)],
-    }
+class Workspace:
+    """Work arrays for :func:`check_consistency`, for chunks of up to ``chunk`` pixels.
+
+    One call allocates its own; a caller that checks many views passes one in (one per
+    thread), so that the arrays are allocated once: fresh multi-megabyte arrays per view
+    cost a page fault per 4 KiB, which took a fifth of fusion's time.
+    """
+
+    def __init__(self, chunk: int = CHUNK):
+        c = self.chunk = int(chunk)
+        self.r = np.empty((4, c))  # [x, y, 1, 1/d] of the chunk's pixels
+        self.xy64 = np.empty((2, c))
+        self.xyd32 = np.empty((3, c), np.float32)
+        self.thr = np.empty(c, np.float32)  # the chunk's relative-depth thresholds
+        self.h = np.empty((4, c))
+        self.q = np.empty((3, c))
+        self.w = np.empty(c)
+        self.f32 = [np.empty(c, np.float32) for _ in range(6)]
+        self.ok = [np.empty(c, bool) for _ in range(2)]
 
 
 def check_consistency(
@@ -188,6 +207,7 @@ def check_consistency(
     rel_depth: float,
     *,
     want_sum: bool = True,
+    workspace: Workspace | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     n = int(np.shape(x)[0])
     counts = np.zeros(n, np.int32)
@@ -195,34 +215,33 @@ def check_consistency(
     if n == 0 or len(sources) == 0:
         return counts, sums
     fwd, back = _transforms(ref_camera, [cam for cam, _ in sources])
-    x64, y64 = np.asarray(x, np.float64), np.asarray(y, np.float64)
-    x32, y32 = x64.astype(np.float32), y64.astype(np.float32)
-    d32 = np.asarray(depth, np.float32)
+    xs, ys, ds = np.asarray(x), np.asarray(y), np.asarray(depth)
     tol_px2 = float(reproj) ** 2
-    # The float32 reprojection test needs pixel coordinates exact in float32.
-    band = 1e-30 < tol_px2 < 1e30 and np.array_equal(x32, x64) and np.array_equal(y32, y64)
-    thr = _rel_threshold(d32, rel_depth)
-    chunk = -(-n // -(-n // CHUNK))  # equal chunks of at most CHUNK
-    work = _work_arrays(chunk)
-    # [x, y, 1, 1/d]: the reference's [x d, y d, d, 1] divided by d, for every source.
-    r = np.empty((4, n))
-    r[0] = x32
-    r[1] = y32
-    r[2] = 1.0
-    np.divide(1.0, d32, out=r[3], dtype=np.float64)
+    ws = workspace if workspace is not None else Workspace(min(n, CHUNK))
+    chunk = -(-n // -(-n // ws.chunk))  # equal chunks of at most ws.chunk
     # Pairs that miss the source (zero or NaN samples) become inf/NaN and fail the
     # tests, silently.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        # Source-major: one source depth map stays in cache while every chunk of
-        # pixels samples it (cycling through all sources per chunk made the
-        # samples cache misses). Each pixel still sums its sources in order.
-        for s, (_, src_depth) in enumerate(sources):
-            for lo in range(0, n, chunk):
-                sl = slice(lo, min(n, lo + chunk))
+        for lo in range(0, n, chunk):
+            hi = min(n, lo + chunk)
+            m = hi - lo
+            x64, y64 = ws.xy64[0, :m], ws.xy64[1, :m]
+            x32, y32, d32 = ws.xyd32[0, :m], ws.xyd32[1, :m], ws.xyd32[2, :m]
+            x64[...], y64[...], d32[...] = xs[lo:hi], ys[lo:hi], ds[lo:hi]
+            x32[...], y32[...] = x64, y64
+            # The float32 reprojection test needs pixel coordinates exact in float32.
+            band = 1e-30 < tol_px2 < 1e30 and np.array_equal(x32, x64) and np.array_equal(y32, y64)
+            thr = _rel_threshold(d32, rel_depth, ws)
+            # [x, y, 1, 1/d]: the reference's [x d, y d, d, 1] divided by d, for every source.
+            r = ws.r[:, :m]
+            r[0] = x32
+            r[1] = y32
+            r[2] = 1.0
+            np.divide(1.0, d32, out=r[3], dtype=np.float64)
+            for s, (_, src_depth) in enumerate(sources):  # in order: each pixel sums its sources in order
                 _check_pair(
-                    fwd[s], back[s], src_depth, r[:, sl], x64[sl], y64[sl], x32[sl], y32[sl], d32[sl],
-                    None if thr is None else thr[sl], float(reproj), band, np.float32(rel_depth),
-                    counts[sl], None if sums is None else sums[sl], work,
+                    fwd[s], back[s], src_depth, r, x64, y64, x32, y32, d32, thr, float(reproj), band,
+                    np.float32(rel_depth), counts[lo:hi], None if sums is None else sums[lo:hi], ws,
                 )  # fmt: skip
     return counts, sums
 
@@ -231,9 +250,9 @@ def _check_pair(fwd_s, back_s, src_depth, r, x64, y64, x32, y32, d32, thr, repro
     """One source against one chunk of reference pixels (``r`` = their [x, y, 1, 1/d])."""
     m = x32.shape[0]
     tol_px2 = reproj * reproj
-    h, q, w = work["h"][:, :m], work["q"][:, :m], work["w"][:m]
-    u32, v32, ds, dp, e, t = (a[:m] for a in work["f32"])
-    ok, ok2 = (a[:m] for a in work["ok"])
+    h, q, w = work.h[:, :m], work.q[:, :m], work.w[:m]
+    u32, v32, ds, dp, e, t = (a[:m] for a in work.f32)
+    ok, ok2 = (a[:m] for a in work.ok)
     px2_lo, px2_hi = np.float32(tol_px2 * (1 - 1e-5)), np.float32(tol_px2 * (1 + 1e-5))
     k = h[3]
     # h[:3] = (d_src / d) [u, v, 1]; the float32 (u, v) are the reference's.
@@ -241,7 +260,9 @@ def _check_pair(fwd_s, back_s, src_depth, r, x64, y64, x32, y32, d32, thr, repro
     np.divide(1.0, h[2], out=w)
     np.multiply(h[0], w, out=u32, casting="unsafe")
     np.multiply(h[1], w, out=v32, casting="unsafe")
-    cv2.remap(src_depth, u32.reshape(1, m), v32.reshape(1, m), cv2.INTER_LINEAR, dst=ds.reshape(1, m))
+    for a in range(0, m, _REMAP_ROW):
+        b = min(m, a + _REMAP_ROW)
+        cv2.remap(src_depth, u32[a:b].reshape(1, -1), v32[a:b].reshape(1, -1), cv2.INTER_LINEAR, dst=ds[a:b].reshape(1, -1))
     # The reference goes back from [u ds, v ds, ds, 1] = (ds / h2) [h0, h1, h2, k]
     # with k = h2 / ds, so q = back @ [h0, h1, h2, k] = k d' [x', y', 1].
     np.divide(h[2], ds, out=k)
@@ -289,12 +310,19 @@ def backproject(camera: Camera, x: np.ndarray, y: np.ndarray, depth: np.ndarray)
     k_inv = np.eye(4)
     k_inv[:3, :3] = np.linalg.inv(K).astype(np.float64)
     e_inv = np.linalg.inv(E).astype(np.float64)
-    d = np.asarray(depth, dtype=np.float64)
-    pix = np.stack([np.asarray(x, np.float64) * d, np.asarray(y, np.float64) * d, d, np.ones_like(d)])
-    out = np.empty((4, d.shape[0]))
+    x, y, depth = np.asarray(x), np.asarray(y), np.asarray(depth)
+    n = depth.shape[0]
+    out = np.empty((n, 3))
     # Two steps (camera, then world), as the reference applies them; in blocks that
-    # keep OpenBLAS single-threaded (see check_consistency).
+    # keep OpenBLAS single-threaded and the temporaries small.
     step = 8192
-    for lo in range(0, d.shape[0], step):
-        out[:, lo : lo + step] = e_inv @ (k_inv @ pix[:, lo : lo + step])
-    return out[:3].T
+    pix = np.empty((4, min(n, step)))
+    for lo in range(0, n, step):
+        hi = min(n, lo + step)
+        p = pix[:, : hi - lo]
+        p[2] = depth[lo:hi]
+        np.multiply(x[lo:hi], p[2], out=p[0])
+        np.multiply(y[lo:hi], p[2], out=p[1])
+        p[3] = 1.0
+        out[lo:hi] = (e_inv @ (k_inv @ p))[:3].T
+    return out

@@ -7,7 +7,7 @@ import os
 import sys
 import time
 
-from .cli_support import add_debug_flag, finite, nonneg_int, run_cli
+from .cli_support import add_debug_flag, available_cpus, finite, nonneg_int, run_cli
 from .errors import InputError
 
 
@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-size", type=int, help="cap the longest image side (pixels) before the network")
     p.add_argument("--no-preview", action="store_true", help="do not write OUT/preview/*.png")
     p.add_argument("--provider", default="auto", choices=["auto", "cpu", "cuda", "openvino"], help="onnxruntime execution provider")
-    p.add_argument("--threads", type=nonneg_int, default=0, help="network threads (0: onnxruntime's default, one per CPU)")
+    p.add_argument("--threads", type=nonneg_int, default=0, help="network and fusion threads (0: one per CPU)")
     p.add_argument("--no-fusion", action="store_true", help="write depth maps only, no point cloud")
     f = p.add_argument_group("fusion (OUT/fused.ply)")
     f.add_argument("--conf", type=finite, default=None, help="photometric threshold: keep confidence > this (default: the model's calibrated value, else 0.9)")
@@ -88,14 +88,15 @@ def run(args: argparse.Namespace) -> int:
         from .fuse_step import fuse_result
 
         try:
-            # Fusion in one thread: its kernel is short NumPy/OpenCV passes, and a
-            # second thread measured no faster on 2 CPUs (bench/bench_fusion.py).
+            # Fusion fuses one reference view per thread (bench/bench_fusion.py:
+            # 1.6x with two threads on 2 CPUs where most pixels are confident).
             fusion = FusionOptions(
                 conf=model.info.photometric_threshold(args.conf, FusionOptions.conf),
                 min_views=args.min_views,
                 reproj=args.reproj,
                 rel_depth=args.rel_depth,
                 max_sources=args.max_sources,
+                workers=args.threads or available_cpus(),
             )
             mmp = MMPOptions(eps_low=args.mmp_low, eps_high=args.mmp_high, reproj=args.reproj, rel_depth=args.rel_depth, min_views=args.min_views, max_sources=args.max_sources)
         except ValueError as e:

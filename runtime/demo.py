@@ -18,7 +18,7 @@ import numpy as np
 
 from ..synthetic import MIXES, RIGS
 from .bundled import bundled_model_path
-from .cli_support import add_debug_flag, finite, nonneg_int, run_cli
+from .cli_support import add_debug_flag, available_cpus, finite, nonneg_int, run_cli
 from .errors import InputError
 
 DEMO_SEED = 100100  # seeds >= 100000 are never used for training (training/README.md)
@@ -36,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--levels", type=int, default=3, help="pyramid levels (default 3)")
     p.add_argument("--onnx", help="model to use instead of the bundled one")
     p.add_argument("--conf", type=finite, default=None, help="fusion's photometric threshold (default: the model's calibrated value, else 0.9)")
-    p.add_argument("--threads", type=nonneg_int, default=0, help="network threads (0: onnxruntime's default, one per CPU)")
+    p.add_argument("--threads", type=nonneg_int, default=0, help="network and fusion threads (0: one per CPU)")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier demo in the output folder")
     add_debug_flag(p)
     return p
@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     result = infer_scene(model, scene, rec_dir, options, Progress(len(scene.reference_ids())))
     conf = model.info.photometric_threshold(args.conf, FusionOptions.conf)
     try:
-        fusion = FusionOptions(conf=conf)  # one thread, as pva-infer
+        fusion = FusionOptions(conf=conf, workers=args.threads or available_cpus())  # as pva-infer
     except ValueError as e:
         raise InputError(None, str(e)) from None
     report = fuse_result(result, scene, os.path.join(rec_dir, "fused.ply"), fusion)

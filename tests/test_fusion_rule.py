@@ -270,6 +270,25 @@ def test_kernel_decides_as_the_reference(noisy, case, monkeypatch):
     assert np.array_equal(counts, ref_counts) and np.array_equal(sums, ref_sums)
 
 
+def test_workspace_reuse_and_remap_rows(noisy, monkeypatch):
+    """One workspace reused over views of different sizes (as fuse_depth_maps does per
+    thread), with chunks and remap rows smaller than the pixel list, decides as fresh
+    single-chunk calls."""
+    scene, depths, _ = noisy
+    ws = geometry.Workspace(700)
+    monkeypatch.setattr(geometry, "_REMAP_ROW", 333)
+    for ref in (4, 0, 7):
+        d = depths[ref]
+        ys, xs = np.nonzero(np.isfinite(d) & (d > 0))
+        keep = slice(None, None, 1 + ref % 3)  # different sizes per view
+        ys, xs = ys[keep], xs[keep]
+        srcs = [(scene.cameras[s], prepare_depth(depths[s])) for s in scene.pairs[ref]]
+        got = check_consistency(scene.cameras[ref], xs, ys, d[ys, xs], srcs, 1.0, 0.01, workspace=ws)
+        want = _reference_check(scene.cameras[ref], xs, ys, d[ys, xs], srcs, 1.0, 0.01)
+        assert len(xs) > 2 * 700 and got[0].sum() > len(xs)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
 def test_kernel_ties_at_the_thresholds(noisy):
     """Thresholds equal to pairs' own reprojection error or relative depth difference
     (ties, where only the exact tests decide right), many of them."""
