@@ -50,7 +50,7 @@ import numpy as np
 
 from ..runtime.camera import Camera
 from .colors import sample_colors
-from .geometry import CHUNK, Workspace, backproject, check_consistency, prepare_depth
+from .geometry import Workspace, backproject, check_consistency, prepare_depth
 from .resample import upsample_bilinear
 from .voxel import voxel_downsample
 
@@ -163,9 +163,8 @@ def fuse_depth_maps(
 
     # One workspace per thread, reused view after view (see geometry.Workspace).
     spaces: queue.SimpleQueue = queue.SimpleQueue()
-    largest = max((maps[r].size for r in refs), default=1)
     for _ in range(max(1, min(opt.workers, len(refs)))):
-        spaces.put(Workspace(min(CHUNK, largest)))
+        spaces.put(Workspace())
 
     def one_view(ref: int) -> tuple[np.ndarray, np.ndarray, ViewStats]:
         ws = spaces.get()

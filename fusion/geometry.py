@@ -62,11 +62,11 @@ import numpy as np
 
 from ..runtime.camera import Camera
 
-# Pixels per chunk: each chunk of pixels is checked against one source at a time.
-# Large chunks keep the Python calls per pixel few, which is what lets two fusion
-# threads run at once (with 12k-pixel chunks the second thread only added GIL
-# contention); about 200 bytes of work arrays per pixel (13 MB at CHUNK).
-CHUNK = 65536
+# Pixel-source pairs per chunk: a chunk of CHUNK // S pixels is checked against all
+# S sources at once, in [S, m] arrays. Few NumPy calls per pair are what let two
+# fusion threads run at once (with 12k pixels against one source at a time, a second
+# thread only added GIL contention); about 90 bytes of work arrays per pair (24 MB).
+CHUNK = 262144
 
 # cv2.remap refuses maps with a side >= SHRT_MAX; flat pixel lists are sampled in
 # rows of at most this width (one row per call: OpenCV parallelises a multi-row
@@ -144,7 +144,7 @@ def _transforms(ref: Camera, cams: Sequence[Camera]) -> tuple[np.ndarray, np.nda
     return fwd, back
 
 
-def _rel_threshold(d32: np.ndarray, rel_depth: float, work: Workspace | None = None) -> np.ndarray | None:
+def _rel_threshold(d32: np.ndarray, rel_depth: float, work: dict | None = None) -> np.ndarray | None:
     """float32 ``T`` with ``fl32(a / d) < tol  <=>  a < T`` for every float32 ``a >= 0``
     (``tol = float32(rel_depth)``), i.e. the reference's relative-depth test as one
     comparison; ``None`` where the depths or ``tol`` are outside the range it is exact on.
@@ -152,7 +152,7 @@ def _rel_threshold(d32: np.ndarray, rel_depth: float, work: Workspace | None = N
     ``fl32(a / d)`` reaches ``tol`` once ``a / d`` passes the midpoint ``mid`` between
     ``tol`` and the float32 below it (at ``mid`` itself the tie goes to the even one), so
     ``T`` is the first float32 at or above ``mid * d`` -- a product of 25 and 24 bits,
-    exact in float64. With ``work``, the result and the scratch are its arrays.
+    exact in float64. With ``work`` (``Workspace.views``), the result and the scratch are its arrays.
     """
     tol = np.float32(rel_depth)
     if not (1e-30 < tol < 1e3) or d32.size == 0:
@@ -165,7 +165,7 @@ def _rel_threshold(d32: np.ndarray, rel_depth: float, work: Workspace | None = N
     if work is None:
         p, t, up, tie = np.empty(m), np.empty(m, np.float32), np.empty(m, bool), np.empty(m, bool)
     else:
-        p, t, (up, tie) = work.h[0, :m], work.thr[:m], (a[:m] for a in work.ok)
+        p, t, (up, tie) = work["w"].reshape(-1)[:m], work["thr"], (a.reshape(-1)[:m] for a in work["ok"])
     np.multiply(d32, mid, out=p, dtype=np.float64)
     t[...] = p
     np.less(t, p, out=up)
@@ -177,24 +177,42 @@ def _rel_threshold(d32: np.ndarray, rel_depth: float, work: Workspace | None = N
 
 
 class Workspace:
-    """Work arrays for :func:`check_consistency`, for chunks of up to ``chunk`` pixels.
+    """Work arrays for :func:`check_consistency`: room for ``size`` pixel-source pairs
+    (a chunk of ``size // S`` pixels against all S sources at once).
 
     One call allocates its own; a caller that checks many views passes one in (one per
     thread), so that the arrays are allocated once: fresh multi-megabyte arrays per view
     cost a page fault per 4 KiB, which took a fifth of fusion's time.
     """
 
-    def __init__(self, chunk: int = CHUNK):
-        c = self.chunk = int(chunk)
-        self.r = np.empty((4, c))  # [x, y, 1, 1/d] of the chunk's pixels
-        self.xy64 = np.empty((2, c))
-        self.xyd32 = np.empty((3, c), np.float32)
-        self.thr = np.empty(c, np.float32)  # the chunk's relative-depth thresholds
-        self.h = np.empty((4, c))
-        self.q = np.empty((3, c))
+    def __init__(self, size: int = CHUNK):
+        c = self.size = int(size)
+        self.h = np.empty(4 * c)  # per pair [h0, h1, h2, k], then q's rows
+        self.q = np.empty(3 * c)
         self.w = np.empty(c)
         self.f32 = [np.empty(c, np.float32) for _ in range(6)]
         self.ok = [np.empty(c, bool) for _ in range(2)]
+        self.r = np.empty(4 * c)  # [x, y, 1, 1/d] of the chunk's pixels
+        self.xy64 = np.empty(2 * c)
+        self.xyd32 = np.empty(3 * c, np.float32)
+        self.thr = np.empty(c, np.float32)  # the chunk's relative-depth thresholds
+        self.count = np.empty(c, np.int32)
+
+    def views(self, n_src: int, m: int) -> dict:
+        """The arrays shaped for ``n_src`` sources and ``m`` pixels (``n_src * m <= size``)."""
+        sm = n_src * m
+        return {
+            "h": self.h[: 4 * sm].reshape(n_src, 4, m),
+            "q": self.q[: 3 * sm].reshape(n_src, 3, m),
+            "w": self.w[:sm].reshape(n_src, m),
+            "f32": [a[:sm].reshape(n_src, m) for a in self.f32],
+            "ok": [a[:sm].reshape(n_src, m) for a in self.ok],
+            "r": self.r[: 4 * m].reshape(4, m),
+            "xy64": self.xy64[: 2 * m].reshape(2, m),
+            "xyd32": self.xyd32[: 3 * m].reshape(3, m),
+            "thr": self.thr[:m],
+            "count": self.count[:m],
+        }
 
 
 def check_consistency(
@@ -215,63 +233,68 @@ def check_consistency(
     if n == 0 or len(sources) == 0:
         return counts, sums
     fwd, back = _transforms(ref_camera, [cam for cam, _ in sources])
+    maps = [d for _, d in sources]
+    n_src = len(sources)
     xs, ys, ds = np.asarray(x), np.asarray(y), np.asarray(depth)
     tol_px2 = float(reproj) ** 2
-    ws = workspace if workspace is not None else Workspace(min(n, CHUNK))
-    chunk = -(-n // -(-n // ws.chunk))  # equal chunks of at most ws.chunk
+    ws = workspace if workspace is not None else Workspace(min(n, CHUNK // n_src + 1) * n_src)
+    per = max(1, ws.size // n_src)  # pixels per chunk
+    chunk = -(-n // -(-n // per))  # equal chunks of at most `per`
     # Pairs that miss the source (zero or NaN samples) become inf/NaN and fail the
     # tests, silently.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for lo in range(0, n, chunk):
             hi = min(n, lo + chunk)
-            m = hi - lo
-            x64, y64 = ws.xy64[0, :m], ws.xy64[1, :m]
-            x32, y32, d32 = ws.xyd32[0, :m], ws.xyd32[1, :m], ws.xyd32[2, :m]
+            wk = ws.views(n_src, hi - lo)
+            x64, y64 = wk["xy64"]
+            x32, y32, d32 = wk["xyd32"]
             x64[...], y64[...], d32[...] = xs[lo:hi], ys[lo:hi], ds[lo:hi]
             x32[...], y32[...] = x64, y64
             # The float32 reprojection test needs pixel coordinates exact in float32.
             band = 1e-30 < tol_px2 < 1e30 and np.array_equal(x32, x64) and np.array_equal(y32, y64)
-            thr = _rel_threshold(d32, rel_depth, ws)
+            thr = _rel_threshold(d32, rel_depth, wk)
             # [x, y, 1, 1/d]: the reference's [x d, y d, d, 1] divided by d, for every source.
-            r = ws.r[:, :m]
+            r = wk["r"]
             r[0] = x32
             r[1] = y32
             r[2] = 1.0
             np.divide(1.0, d32, out=r[3], dtype=np.float64)
-            for s, (_, src_depth) in enumerate(sources):  # in order: each pixel sums its sources in order
-                _check_pair(
-                    fwd[s], back[s], src_depth, r, x64, y64, x32, y32, d32, thr, float(reproj), band,
-                    np.float32(rel_depth), counts[lo:hi], None if sums is None else sums[lo:hi], ws,
-                )  # fmt: skip
+            _check_sources(
+                fwd, back, maps, r, x64, y64, x32, y32, d32, thr, float(reproj), band, np.float32(rel_depth),
+                counts[lo:hi], None if sums is None else sums[lo:hi], wk,
+            )  # fmt: skip
     return counts, sums
 
 
-def _check_pair(fwd_s, back_s, src_depth, r, x64, y64, x32, y32, d32, thr, reproj, band, tol_rel, counts, sums, work):
-    """One source against one chunk of reference pixels (``r`` = their [x, y, 1, 1/d])."""
-    m = x32.shape[0]
+def _check_sources(fwd, back, maps, r, x64, y64, x32, y32, d32, thr, reproj, band, tol_rel, counts, sums, wk):
+    """Every source against one chunk of reference pixels (``r`` = their [x, y, 1, 1/d]);
+    the arrays are [S, m], so that each NumPy call covers all S sources (few calls per
+    pixel is what lets two fusion threads run at once)."""
     tol_px2 = reproj * reproj
-    h, q, w = work.h[:, :m], work.q[:, :m], work.w[:m]
-    u32, v32, ds, dp, e, t = (a[:m] for a in work.f32)
-    ok, ok2 = (a[:m] for a in work.ok)
+    h, q, w = wk["h"], wk["q"], wk["w"]
+    u32, v32, ds, dp, e, t = wk["f32"]
+    ok, ok2 = wk["ok"]
+    m = x32.shape[0]
     px2_lo, px2_hi = np.float32(tol_px2 * (1 - 1e-5)), np.float32(tol_px2 * (1 + 1e-5))
-    k = h[3]
-    # h[:3] = (d_src / d) [u, v, 1]; the float32 (u, v) are the reference's.
-    np.matmul(fwd_s, r, out=h[:3])
-    np.divide(1.0, h[2], out=w)
-    np.multiply(h[0], w, out=u32, casting="unsafe")
-    np.multiply(h[1], w, out=v32, casting="unsafe")
-    for a in range(0, m, _REMAP_ROW):
-        b = min(m, a + _REMAP_ROW)
-        cv2.remap(src_depth, u32[a:b].reshape(1, -1), v32[a:b].reshape(1, -1), cv2.INTER_LINEAR, dst=ds[a:b].reshape(1, -1))
+    k = h[:, 3]
+    # h[:, :3] = (d_src / d) [u, v, 1]; the float32 (u, v) are the reference's.
+    np.matmul(fwd, r, out=h[:, :3])
+    np.divide(1.0, h[:, 2], out=w)
+    np.multiply(h[:, 0], w, out=u32, casting="unsafe")
+    np.multiply(h[:, 1], w, out=v32, casting="unsafe")
+    for s, src in enumerate(maps):
+        for a in range(0, m, _REMAP_ROW):
+            b = min(m, a + _REMAP_ROW)
+            cv2.remap(src, u32[s, a:b].reshape(1, -1), v32[s, a:b].reshape(1, -1), cv2.INTER_LINEAR, dst=ds[s, a:b].reshape(1, -1))
     # The reference goes back from [u ds, v ds, ds, 1] = (ds / h2) [h0, h1, h2, k]
     # with k = h2 / ds, so q = back @ [h0, h1, h2, k] = k d' [x', y', 1].
-    np.divide(h[2], ds, out=k)
-    np.matmul(back_s, h, out=q)
-    np.divide(1.0, q[2], out=w)
+    np.divide(h[:, 2], ds, out=k)
+    np.matmul(back, h, out=q)
+    np.divide(1.0, q[:, 2], out=w)
     # x', y' and d' rounded to float32 before the tests, as the reference does.
-    np.multiply(q[0], w, out=u32, casting="unsafe")
-    np.multiply(q[1], w, out=v32, casting="unsafe")
-    np.divide(q[2], k, out=dp, casting="unsafe")
+    np.multiply(q[:, 0], w, out=u32, casting="unsafe")
+    np.multiply(q[:, 1], w, out=v32, casting="unsafe")
+    np.divide(q[:, 2], k, out=dp, casting="unsafe")
     # The reference's test is sqrt(e) < reproj with e in float64 from the float32
     # x', y'; away from the threshold, e < reproj**2 decides the same.
     if band:
@@ -286,23 +309,28 @@ def _check_pair(fwd_s, back_s, src_depth, r, x64, y64, x32, y32, d32, thr, repro
         np.less(e, px2_lo, out=ok)
         np.less(e, px2_hi, out=ok2)
         if np.count_nonzero(ok2) != np.count_nonzero(ok):
-            (i,) = np.nonzero(ok2 & ~ok)
-            ok[i] = np.sqrt((u32[i] - x64[i]) ** 2 + (v32[i] - y64[i]) ** 2) < reproj
+            si, i = np.nonzero(ok2 & ~ok)
+            ok[si, i] = np.sqrt((u32[si, i] - x64[i]) ** 2 + (v32[si, i] - y64[i]) ** 2) < reproj
     else:
         np.less(np.sqrt((u32 - x64) ** 2 + (v32 - y64) ** 2), reproj, out=ok)
     # |d' - d| in float32 as the reference, then one comparison with the exact
     # threshold (or the reference's division where it has none).
-    cv2.absdiff(dp, d32, dst=t)
+    np.subtract(dp, d32, out=t)
+    np.abs(t, out=t)
     if thr is not None:
         np.less(t, thr, out=ok2)
     else:
         t /= d32
         np.less(t, tol_rel, out=ok2)
     ok &= ok2
-    counts += ok
+    cnt = wk["count"]
+    np.add.reduce(ok, axis=0, dtype=np.int32, out=cnt)
+    counts += cnt
     if sums is not None:
         # In source order, in float32, as the reference sums.
-        cv2.add(sums, dp, dst=sums, mask=ok.view(np.uint8))
+        mask = ok.view(np.uint8)
+        for s in range(len(maps)):
+            cv2.add(sums, dp[s], dst=sums, mask=mask[s])
 
 
 def backproject(camera: Camera, x: np.ndarray, y: np.ndarray, depth: np.ndarray) -> np.ndarray:

@@ -275,7 +275,7 @@ def test_workspace_reuse_and_remap_rows(noisy, monkeypatch):
     thread), with chunks and remap rows smaller than the pixel list, decides as fresh
     single-chunk calls."""
     scene, depths, _ = noisy
-    ws = geometry.Workspace(700)
+    ws = geometry.Workspace(700 * 5)
     monkeypatch.setattr(geometry, "_REMAP_ROW", 333)
     for ref in (4, 0, 7):
         d = depths[ref]
