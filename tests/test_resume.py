@@ -14,11 +14,6 @@ from pvamvs.models.checkpoint import save_checkpoint
 from conftest import run_cmd
 from scene_factory import write_scene
 
-# Views in the scene: enough that a signal sent after the second view lands
-# mid-run even when the test's own polling is slowed by a busy machine (8 views
-# once finished before a late SIGINT arrived).
-N_VIEWS = 16
-
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
@@ -27,7 +22,7 @@ def setup(tmp_path_factory):
     net = build_model(ModelConfig(arch="vamvsnet", views=3, depths=(32,), cost_sign=-1))
     save_checkpoint(d / "m.ckpt", net, epoch=0)
     run_cmd("pva-export", str(d / "m.ckpt"))
-    scene = write_scene(d / "scene", n_views=N_VIEWS, size=(256, 192), depth=(1.0, 0.025, 32))
+    scene = write_scene(d / "scene", n_views=8, size=(256, 192), depth=(1.0, 0.025, 32))
     ref = d / "ref"
     run_cmd(*cmd(d / "m.onnx", scene, ref))
     return d / "m.onnx", scene, ref
@@ -57,7 +52,7 @@ def test_interrupted_run_resumes_to_the_same_result(setup, tmp_path, sig):
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     done_before = len(os.listdir(records))
-    assert 2 <= done_before < N_VIEWS, "the run was not interrupted mid-way; make the scene slower"
+    assert 2 <= done_before < 8, "the run was not interrupted mid-way; make the scene slower"
     if sig == signal.SIGINT:
         assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
     else:
