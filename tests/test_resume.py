@@ -40,11 +40,19 @@ def outputs(folder):
     return files
 
 
+def _default_sigint():
+    # A background job of a non-interactive shell starts with SIGINT ignored, and
+    # children inherit that: pva-infer would then never see the SIGINT below.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_interrupted_run_resumes_to_the_same_result(setup, tmp_path, sig):
     model, scene, ref = setup
     out = tmp_path / "out"
-    proc = subprocess.Popen(cmd(model, scene, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cmd(model, scene, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint
+    )
     records = out / ".pva" / "views"
     deadline = time.time() + 120
     while time.time() < deadline and not (records.is_dir() and len(os.listdir(records)) >= 2):
