@@ -181,8 +181,8 @@ def read_images_txt(path: str) -> dict[int, dict]:
             raise InputError(path, f"line {lines[k + 1][0]}: POINTS2D needs triples 'X Y POINT3D_ID'")
         try:
             ids = np.array([int(v) for v in toks[2::3]], dtype=np.int64)
-        except ValueError:
-            raise InputError(path, f"line {lines[k + 1][0]}: non-integer POINT3D_ID") from None
+        except (ValueError, OverflowError):
+            raise InputError(path, f"line {lines[k + 1][0]}: POINT3D_ID is not a 64-bit integer") from None
         images[iid] = {"q": q, "t": t, "camera": cid, "name": " ".join(parts[9:]), "point3D_ids": ids[ids >= 0]}
     return images
 
@@ -193,7 +193,9 @@ def read_points_bin(path: str) -> tuple[np.ndarray, np.ndarray]:
     ids = np.zeros(n, np.int64)
     xyz = np.zeros((n, 3))
     for k in range(n):
-        pid, x, y, z, _r, _g, _b, _err = r.take("QdddBBBd")
+        # The id as signed, as images.bin's POINT3D_IDs are read ('q'): the same
+        # 64 bits match, and an id past int64 (a corrupt file) needs no special case.
+        pid, x, y, z, _r, _g, _b, _err = r.take("qdddBBBd")
         (tl,) = r.take("Q")
         r.array("ii", int(tl))
         ids[k] = pid
@@ -208,10 +210,13 @@ def read_points_txt(path: str) -> tuple[np.ndarray, np.ndarray]:
         try:
             if len(parts) < 4:
                 raise ValueError
-            ids.append(int(parts[0]))
+            pid = int(parts[0])
+            if not -(2**63) <= pid < 2**63:
+                raise ValueError
+            ids.append(pid)
             xyz.append([float(v) for v in parts[1:4]])
         except ValueError:
-            raise InputError(path, f"line {i}: expected 'POINT3D_ID X Y Z R G B ERROR TRACK...'") from None
+            raise InputError(path, f"line {i}: expected 'POINT3D_ID X Y Z R G B ERROR TRACK...' (a 64-bit id)") from None
     return np.array(ids, np.int64), np.array(xyz, np.float64).reshape(-1, 3)
 
 

@@ -78,6 +78,19 @@ def parse(name: str, data: bytes):
         os.remove(path)
 
 
+def test_point_ids_past_int64_are_not_a_crash():
+    """Found by the fuzzer: a points3D.bin id of 2^63 or more overflowed int64 (a
+    traceback). Binary ids are read as images.bin's are (signed 64 bits); a text id
+    past 64 bits is a one-line error."""
+    data = bytearray(points_bin())
+    data[8:16] = (2**63 + 154).to_bytes(8, "little")  # the first point's id
+    ids, _ = parse("points3D.bin", bytes(data))
+    assert ids[0] == 2**63 + 154 - 2**64
+    huge = b"99999999999999999999"
+    assert parse("points3D.txt", VALID_POINTS_TXT.replace(b"7 ", huge + b" ", 1)) is None
+    assert parse("images.txt", VALID_IMAGES_TXT.replace(b" 7 ", b" " + huge + b" ", 1)) is None
+
+
 def test_valid_inputs_parse():
     for name, (_, data) in PARSERS.items():
         assert parse(name, data) is not None, name
