@@ -38,7 +38,17 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import CHECKPOINTS, REPO, count_gflop, cpu_seconds, fmt_table, peak_rss_mib, run_worker, scene_inputs  # noqa: E402
+from common import (  # noqa: E402
+    CHECKPOINTS,
+    REPO,
+    count_gflop,
+    cpu_seconds,
+    export_model,
+    fmt_table,
+    peak_rss_mib,
+    run_worker,
+    scene_inputs,
+)
 
 INPUTS = ("images", "src_rot", "src_trans", "depth_values")
 
@@ -47,7 +57,6 @@ def worker(args) -> None:
     feeds = dict(np.load(args.inputs))
     if args.worker == "torch":
         import torch
-
         from pvamvs.models.checkpoint import load_checkpoint
         from pvamvs.models.layers import export_formulation
 
@@ -82,14 +91,6 @@ def worker(args) -> None:
         cpus.append(cpu_seconds() - c0)
     np.savez(args.out, depth=depth, confidence=conf)
     print(json.dumps({"seconds": secs, "cpu_seconds": cpus, "warmup": warmup, "rss_ready_mib": rss_ready, "peak_rss_mib": peak_rss_mib()}))
-
-
-def export_model(ckpt: str, views: int, depth: int, path: str, formulation: str) -> None:
-    from pvamvs.export.onnx_export import export_onnx, sha256_of
-    from pvamvs.models.checkpoint import load_checkpoint
-
-    net, _, _ = load_checkpoint(ckpt)
-    export_onnx(net, path, views, (depth,), source_sha256=sha256_of(ckpt), formulation=formulation)
 
 
 def main(argv=None) -> int:

@@ -25,7 +25,14 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import CHECKPOINTS, fmt_table, peak_rss_mib, run_worker, scene_inputs  # noqa: E402
+from common import (  # noqa: E402
+    CHECKPOINTS,
+    export_model,
+    fmt_table,
+    peak_rss_mib,
+    run_worker,
+    scene_inputs,
+)
 
 INPUTS = ("images", "src_rot", "src_trans", "depth_values")
 # impl -> (graph, provider, OpenVINO inference precision)
@@ -89,9 +96,6 @@ def main(argv=None) -> int:
         worker(args)
         return 0
 
-    from pvamvs.export.onnx_export import export_onnx, sha256_of
-    from pvamvs.models.checkpoint import load_checkpoint
-
     impls = [s.strip() for s in args.impl.split(",") if s.strip()]
     unknown = [i for i in impls if i not in IMPLS]
     if unknown:
@@ -105,10 +109,9 @@ def main(argv=None) -> int:
     np.savez(inputs, **scene_inputs(width, height, args.views, args.depths))
     models = {}
     for graph in sorted({IMPLS[i][0] for i in impls}):
-        net, _, _ = load_checkpoint(ckpt)
         models[graph] = os.path.join(tmp, f"{graph}.onnx")
         t0 = time.perf_counter()
-        export_onnx(net, models[graph], args.views, (args.depths,), source_sha256=sha256_of(ckpt), formulation=graph)
+        export_model(ckpt, args.views, args.depths, models[graph], graph)
         print(f"exported the {graph} graph in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
 
     results = {}

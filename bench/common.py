@@ -108,6 +108,16 @@ def count_gflop(arch_ckpt: str, width: int, height: int, views: int, depth: int)
     return {k: v * scale / 1e9 for k, v in totals.items()}
 
 
+def export_model(ckpt: str, views: int, depth: int, path: str, formulation: str) -> None:
+    """Export ``ckpt`` with N=``views`` and one level of ``depth`` planes in the given
+    graph formulation ("planes" or "reference")."""
+    from pvamvs.export.onnx_export import export_onnx, sha256_of
+    from pvamvs.models.checkpoint import load_checkpoint
+
+    net, _, _ = load_checkpoint(ckpt)
+    export_onnx(net, path, views, (depth,), source_sha256=sha256_of(ckpt), formulation=formulation)
+
+
 def _synthetic(width, height, views, depth):
     from pvamvs.export.onnx_export import example_inputs
 

@@ -237,8 +237,10 @@ def check_consistency(
     n_src = len(sources)
     xs, ys, ds = np.asarray(x), np.asarray(y), np.asarray(depth)
     tol_px2 = float(reproj) ** 2
-    ws = workspace if workspace is not None else Workspace(min(n, CHUNK // n_src + 1) * n_src)
-    per = max(1, ws.size // n_src)  # pixels per chunk
+    ws = workspace if workspace is not None else Workspace(n_src * min(n, max(1, CHUNK // n_src)))
+    per = ws.size // n_src  # pixels per chunk
+    if per < 1:
+        raise ValueError(f"a workspace of {ws.size} pixel-source pairs cannot hold one pixel against {n_src} sources")
     chunk = -(-n // -(-n // per))  # equal chunks of at most `per`
     # Pairs that miss the source (zero or NaN samples) become inf/NaN and fail the
     # tests, silently.

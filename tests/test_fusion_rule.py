@@ -287,6 +287,8 @@ def test_workspace_reuse_and_remap_rows(noisy, monkeypatch):
         want = _reference_check(scene.cameras[ref], xs, ys, d[ys, xs], srcs, 1.0, 0.01)
         assert len(xs) > 2 * 700 and got[0].sum() > len(xs)
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    with pytest.raises(ValueError, match="cannot hold one pixel"):
+        check_consistency(scene.cameras[4], xs, ys, d[ys, xs], srcs, 1.0, 0.01, workspace=geometry.Workspace(2))
 
 
 def test_kernel_ties_at_the_thresholds(noisy):
