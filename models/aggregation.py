@@ -120,14 +120,18 @@ class GatedAggregation(nn.Module):
         """The inference formulation: all ``num_src`` sources at once. ``ref`` [B, C, H, W],
         ``warped`` [S, B, C, Dk, H, W] -> ``sum_i (1 + w_i) s_i`` [B, C, Dk, H, W]: the
         volume is this times :meth:`batched_gain`, a gain the caller folds into
-        the next (linear) conv."""
-        _, b, c, dk, h, w = warped.shape
-        n_src = num_src
-        s = warped - ref.view(1, b, c, 1, h, w)
+        the next (linear) conv. One plane may come without its depth axis,
+        ``warped`` [S, B, C, H, W] -> [B, C, H, W] (a Squeeze of the result would run
+        in onnxruntime as a copy of the plane inside an If)."""
+        one_plane = warped.dim() == 5
+        n_src, b, c = num_src, warped.shape[1], warped.shape[2]
+        s = warped - (ref if one_plane else ref.unsqueeze(2))
         if self.squared:
             s = s * s
-        gate = self.volumegate(s.reshape(n_src * b, c, dk, h, w))
-        term = (gate.reshape(n_src, b, 1, gate.shape[2], h, w) + 1) * s
+        flat = s.reshape(n_src * b, c, 1, s.shape[-2], s.shape[-1]) if one_plane else s.flatten(0, 1)
+        gate = self.volumegate(flat)
+        # [S*B, 1, Dk or 1, H, W] (the pixel gate spans all planes) -> [S, B, 1, ...] like s
+        term = (gate.reshape(n_src, b, 1, *gate.shape[3 if one_plane else 2 :]) + 1) * s
         return term.sum(0)
 
     @staticmethod
@@ -164,7 +168,7 @@ class VarianceAggregation(nn.Module):
         """See :meth:`GatedAggregation.forward_batched`: returns ``n * sum v^2 -
         (sum v)^2``, which times :meth:`batched_gain` (1/n^2) is the variance."""
         n = num_src + 1
-        ref_volume = ref.unsqueeze(2)
+        ref_volume = ref if warped.dim() == 5 else ref.unsqueeze(2)
         vsum = warped.sum(0) + ref_volume
         vsq = sum_square(warped, 0) + ref_volume * ref_volume
         return vsq * float(n) - vsum * vsum

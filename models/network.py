@@ -150,8 +150,8 @@ class DepthNet(nn.Module):
                 grid = grid.view(num_src * b, d1 - d0, h, w, 2)
                 planes_k = []
                 for k in range(d1 - d0):
-                    warped = warp_planes(srcs, grid[:, k]).view(num_src, b, c, 1, h, w)
-                    planes_k.append(self.aggregation.forward_batched(ref, warped, num_src).squeeze(2))
+                    warped = warp_planes(srcs, grid[:, k]).view(num_src, b, c, h, w)
+                    planes_k.append(self.aggregation.forward_batched(ref, warped, num_src))
                 yield torch.stack(planes_k, 1)  # depth-major [B, Dk, C, h, w]
 
         gain = self.aggregation.batched_gain(num_src)
