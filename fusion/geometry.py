@@ -273,7 +273,7 @@ def _check_sources(fwd, back, maps, r, x64, y64, x32, y32, d32, thr, reproj, ban
     the arrays are [S, m], so that each NumPy call covers all S sources (few calls per
     pixel is what lets two fusion threads run at once)."""
     tol_px2 = reproj * reproj
-    h, q, w = wk["h"], wk["q"], wk["w"]
+    h, q = wk["h"], wk["q"]
     u32, v32, ds, dp, e, t = wk["f32"]
     ok, ok2 = wk["ok"]
     m = x32.shape[0]
@@ -281,12 +281,13 @@ def _check_sources(fwd, back, maps, r, x64, y64, x32, y32, d32, thr, reproj, ban
     k = h[:, 3]
     # The float64 element-wise steps run through OpenCV: the same IEEE results
     # (round to nearest, inf/NaN on zero divisors) as NumPy's, 1.5-2x faster where
-    # NumPy casts float64 to float32 or mixes the two.
+    # NumPy casts float64 to float32 or mixes the two. Coordinates are one float64
+    # division rounded to float32, as the reference's (no reciprocal-then-multiply:
+    # one pass fewer over the float64 arrays, and one rounding fewer).
     # h[:, :3] = (d_src / d) [u, v, 1]; the float32 (u, v) are the reference's.
     np.matmul(fwd, r, out=h[:, :3])
-    cv2.divide(1.0, h[:, 2], dst=w)
-    cv2.multiply(h[:, 0], w, dst=u32, dtype=cv2.CV_32F)
-    cv2.multiply(h[:, 1], w, dst=v32, dtype=cv2.CV_32F)
+    cv2.divide(h[:, 0], h[:, 2], dst=u32, dtype=cv2.CV_32F)
+    cv2.divide(h[:, 1], h[:, 2], dst=v32, dtype=cv2.CV_32F)
     for s, src in enumerate(maps):
         for a in range(0, m, _REMAP_ROW):
             b = min(m, a + _REMAP_ROW)
@@ -295,10 +296,9 @@ def _check_sources(fwd, back, maps, r, x64, y64, x32, y32, d32, thr, reproj, ban
     # with k = h2 / ds, so q = back @ [h0, h1, h2, k] = k d' [x', y', 1].
     cv2.divide(h[:, 2], ds, dst=k, dtype=cv2.CV_64F)
     np.matmul(back, h, out=q)
-    cv2.divide(1.0, q[:, 2], dst=w)
     # x', y' and d' rounded to float32 before the tests, as the reference does.
-    cv2.multiply(q[:, 0], w, dst=u32, dtype=cv2.CV_32F)
-    cv2.multiply(q[:, 1], w, dst=v32, dtype=cv2.CV_32F)
+    cv2.divide(q[:, 0], q[:, 2], dst=u32, dtype=cv2.CV_32F)
+    cv2.divide(q[:, 1], q[:, 2], dst=v32, dtype=cv2.CV_32F)
     cv2.divide(q[:, 2], k, dst=dp, dtype=cv2.CV_32F)
     # The reference's test is sqrt(e) < reproj with e in float64 from the float32
     # x', y'; away from the threshold, e < reproj**2 decides the same.
