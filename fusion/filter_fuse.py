@@ -211,10 +211,13 @@ def _fuse_view(ref, listed, maps, cams, prepared, conf, images, opt, workspace):
         cams[ref], xs, ys, d_c, [(cams[s], prepared[s]) for s in used], opt.reproj, opt.rel_depth, workspace=workspace
     )
     geo_c = counts >= opt.min_views
-    keep = geo_c & photo.reshape(-1)[flat]
+    # The candidates are photometrically valid already unless all pixels were checked.
+    keep = geo_c & photo.reshape(-1)[flat] if opt.geo_all_pixels else geo_c
+    # One index list for the five gathers (boolean masks would scan `keep` five times).
+    kept = np.flatnonzero(keep)
     # Float32 sum then a float64 division by the count, as the reference averages.
-    fused = (sums[keep] + d_c[keep]) / (counts[keep].astype(np.int64) + 1)
-    kx, ky = xs[keep], ys[keep]
+    fused = (sums.take(kept) + d_c.take(kept)) / (counts.take(kept).astype(np.int64) + 1)
+    kx, ky = xs.take(kept), ys.take(kept)
     pts = backproject(cams[ref], kx, ky, fused).astype(np.float32)
     img = _image_for(images, ref) if len(pts) else None
     if img is not None:
