@@ -1,7 +1,10 @@
 """The inference ("planes") formulation that pva-export traces: same function as
 the training formulation, piece by piece and whole, and the format-2 feature
 cache. Correctness only; speed is measured by bench/, never asserted here."""
+import collections
+
 import numpy as np
+import onnx
 import onnxruntime as ort
 import pytest
 import torch
@@ -167,6 +170,16 @@ def test_format2_signature_and_defaults(format2):
     feeds = example_inputs(3, 16, 64, 96, seed=4)
     depth, conf, feats = sess.run(None, feeds)
     assert depth.shape == (1, 16, 24) and feats.shape == (1, 3, 32, 16, 24)
+
+
+def test_planes_graph_warps_each_plane_once_and_copies_none_through_an_if(format2):
+    """One GridSample per depth plane, and each plane aggregated without a depth axis:
+    squeezing that (dynamic) axis from the result exports as an If, which onnxruntime
+    runs as a copy of the plane."""
+    _, path = format2
+    ops = collections.Counter(n.op_type for n in onnx.load(str(path)).graph.node)
+    assert ops["GridSample"] == 16
+    assert ops["If"] == 0
 
 
 @pytest.mark.parametrize("given", [[True, True, True], [False, True, False], [True, False, False]])
