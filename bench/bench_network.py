@@ -37,6 +37,8 @@ import time
 
 import numpy as np
 
+from pvamvs.runtime.model_io import INPUTS
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import (  # noqa: E402
     CHECKPOINTS,
@@ -50,13 +52,13 @@ from common import (  # noqa: E402
     scene_inputs,
 )
 
-INPUTS = ("images", "src_rot", "src_trans", "depth_values")
 
 
 def worker(args) -> None:
     feeds = dict(np.load(args.inputs))
     if args.worker == "torch":
         import torch
+
         from pvamvs.models.checkpoint import load_checkpoint
         from pvamvs.models.layers import export_formulation
 

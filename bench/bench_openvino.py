@@ -24,6 +24,8 @@ import time
 
 import numpy as np
 
+from pvamvs.runtime.model_io import INPUTS
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import (  # noqa: E402
     CHECKPOINTS,
@@ -34,7 +36,6 @@ from common import (  # noqa: E402
     scene_inputs,
 )
 
-INPUTS = ("images", "src_rot", "src_trans", "depth_values")
 # impl -> (graph, provider, OpenVINO inference precision)
 IMPLS = {
     "cpu-planes": ("planes", "cpu", None),
