@@ -43,8 +43,8 @@ class TorchDepthModel:
     def __init__(self, ckpt: str, views: int, depths: tuple[int, ...], threads: int):
         import torch
 
+        from pvamvs.core.onnx_contract import ModelInfo
         from pvamvs.models.checkpoint import load_checkpoint
-        from pvamvs.runtime.model_io import ModelInfo
 
         if threads:
             torch.set_num_threads(threads)
@@ -75,7 +75,8 @@ _RUNTIME_INFER = None
 
 def worker(args) -> None:
     global _RUNTIME_INFER
-    from pvamvs.runtime import cli, onnx_model
+    from pvamvs.cli import infer as cli
+    from pvamvs.runtime import onnx_model
 
     _RUNTIME_INFER = onnx_model.DepthModel.infer
     if args.worker == "torch":
@@ -152,7 +153,7 @@ def main(argv=None) -> int:
     def depth_maps(impl):
         return {os.path.basename(f): f for f in glob.glob(os.path.join(tmp, impl, "depth_est", "*.pfm"))}
 
-    from pvamvs.runtime.pfm import read_pfm
+    from pvamvs.core.pfm import read_pfm
 
     rows, base = [], None
     for impl in impls:

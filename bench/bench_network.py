@@ -37,12 +37,11 @@ import time
 
 import numpy as np
 
-from pvamvs.runtime.model_io import INPUTS
+from pvamvs.core.onnx_contract import INPUTS
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import (  # noqa: E402
     CHECKPOINTS,
-    REPO,
     count_gflop,
     cpu_seconds,
     export_model,
@@ -51,7 +50,6 @@ from common import (  # noqa: E402
     run_worker,
     scene_inputs,
 )
-
 
 
 def worker(args) -> None:

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from pvamvs.runtime.model_io import INPUTS
+from pvamvs.core.onnx_contract import INPUTS
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import (  # noqa: E402

@@ -43,9 +43,9 @@ def scene_inputs(width: int, height: int, views: int, depth: int, ref: int = 0) 
         from pvamvs.export.onnx_export import example_inputs
 
         return example_inputs(views, depth, height, width, seed=ref)
-    from pvamvs.runtime.camera import relative_projection
-    from pvamvs.runtime.hypotheses import depth_hypotheses
-    from pvamvs.runtime.model_io import FEATURE_STRIDE
+    from pvamvs.core.camera import relative_projection
+    from pvamvs.core.hypotheses import depth_hypotheses
+    from pvamvs.core.onnx_contract import FEATURE_STRIDE
     from pvamvs.runtime.pyramid import base_image, resize_to
     from pvamvs.runtime.scene_loader import load_scene
 

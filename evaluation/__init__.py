@@ -7,10 +7,10 @@ Plain functions over NumPy arrays (file reading lives in :mod:`pvamvs.evaluation
 * :func:`tanks_metrics` - Tanks and Temples crop, alignment and voxel down-sampling
 * :func:`depth_map_errors`, :func:`combine_depth_errors` - depth-map error per view / pooled
 """
-from .depthmaps import DEPTH_KEYS, combine_depth_errors, depth_map_errors
-from .dtu import ObsMask, dtu_metrics
-from .pointcloud import METRIC_KEYS, EmptyCloudError, cloud_metrics, distance_metrics, nearest_distances
-from .tanks import CropVolume, tanks_metrics
+from pvamvs.evaluation.depthmaps import DEPTH_KEYS, combine_depth_errors, depth_map_errors
+from pvamvs.evaluation.dtu import ObsMask, dtu_metrics
+from pvamvs.evaluation.pointcloud import METRIC_KEYS, EmptyCloudError, cloud_metrics, distance_metrics, nearest_distances
+from pvamvs.evaluation.tanks import CropVolume, tanks_metrics
 
 __all__ = [
     "DEPTH_KEYS",

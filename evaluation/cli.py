@@ -14,11 +14,11 @@ import os
 import sys
 from typing import Sequence
 
-from ..runtime.cli_support import add_debug_flag, positive, run_cli
-from ..runtime.errors import InputError
-from .io import DEFAULT_MESH_SAMPLES
-from .pointcloud import METRIC_KEYS, EmptyCloudError
-from .progress import terminal_progress
+from pvamvs.core.cli_support import add_debug_flag, positive, run_cli
+from pvamvs.core.errors import InputError
+from pvamvs.evaluation.io import DEFAULT_MESH_SAMPLES
+from pvamvs.evaluation.pointcloud import METRIC_KEYS, EmptyCloudError
+from pvamvs.evaluation.progress import terminal_progress
 
 PROG = "pva-eval"
 DEFAULT_TAU = 1.0
@@ -112,7 +112,7 @@ def _check_mode(parser: argparse.ArgumentParser, args: argparse.Namespace) -> st
 
 
 def _tanks_tau(args: argparse.Namespace) -> float:
-    from .tanks import TANKS_TAU, scene_tau
+    from pvamvs.evaluation.tanks import TANKS_TAU, scene_tau
 
     if args.tau is not None:
         return args.tau
@@ -131,18 +131,18 @@ def _tanks_tau(args: argparse.Namespace) -> float:
 
 
 def _run_clouds(args: argparse.Namespace, mode: str) -> tuple[dict, float, str]:
-    from .io import load_points
+    from pvamvs.evaluation.io import load_points
 
     progress = terminal_progress(sys.stderr)
     tau = _tanks_tau(args) if mode == "tanks" else (args.tau if args.tau is not None else DEFAULT_TAU)
     # Options files are read before the (possibly large) clouds so a typo fails fast.
     if mode == "dtu":
-        from .dtu import load_obs_mask, load_plane
+        from pvamvs.evaluation.dtu import load_obs_mask, load_plane
 
         obs = load_obs_mask(args.dtu_obsmask)
         plane = load_plane(args.dtu_plane)
     elif mode == "tanks":
-        from .tanks import load_alignment, load_crop
+        from pvamvs.evaluation.tanks import load_alignment, load_crop
 
         crop = load_crop(args.tt_crop) if args.tt_crop is not None else None
         align = load_alignment(args.tt_align) if args.tt_align is not None else None
@@ -150,13 +150,13 @@ def _run_clouds(args: argparse.Namespace, mode: str) -> tuple[dict, float, str]:
     gt = load_points(args.gt, mesh_samples=args.mesh_samples, seed=args.seed)
     try:
         if mode == "dtu":
-            from .dtu import dtu_metrics
+            from pvamvs.evaluation.dtu import dtu_metrics
 
             metrics = dtu_metrics(pred, gt, obs, plane, tau=tau, max_dist=args.max_dist, seed=args.seed,
                                   workers=args.workers, progress=progress)
             header = f"DTU: prediction thinned to 0.2 mm, masked; distances >= {args.max_dist:g} dropped"
         elif mode == "tanks":
-            from .tanks import tanks_metrics
+            from pvamvs.evaluation.tanks import tanks_metrics
 
             try:
                 metrics = tanks_metrics(pred, gt, tau, crop=crop, transform=align, max_dist=args.max_dist,
@@ -167,7 +167,7 @@ def _run_clouds(args: argparse.Namespace, mode: str) -> tuple[dict, float, str]:
                 raise InputError(args.tt_align, str(e)) from None
             header = f"Tanks and Temples: cropped, voxel {tau / 2:g}; distances capped at {args.max_dist:g}"
         else:
-            from .pointcloud import cloud_metrics
+            from pvamvs.evaluation.pointcloud import cloud_metrics
 
             metrics = cloud_metrics(pred, gt, tau, args.max_dist, workers=args.workers, progress=progress)
             header = f"point clouds: distances capped at {args.max_dist:g}"
@@ -179,7 +179,7 @@ def _run_clouds(args: argparse.Namespace, mode: str) -> tuple[dict, float, str]:
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     mode = _check_mode(parser, args)
     if mode == "depths":
-        from .depthmaps import depth_folder_errors
+        from pvamvs.evaluation.depthmaps import depth_folder_errors
 
         tau = args.tau if args.tau is not None else DEFAULT_TAU
         per_view, overall, unmatched = depth_folder_errors(args.depths, args.gt_depths, tau)

@@ -21,7 +21,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from ..runtime.errors import InputError
+from pvamvs.core.errors import InputError
 
 DEPTH_KEYS = ("pixels", "missing", "mae", "rel", "within_1pct", "within_2pct", "within_tau")
 DEPTH_SUFFIXES = (".pfm", ".npy")
@@ -119,7 +119,7 @@ def depth_folder_errors(
     Returns ``(per_view, overall, unmatched)``: results by stem in sorted order, the pooled
     result, and the predicted stems that had no ground truth.
     """
-    from .io import load_depth_map
+    from pvamvs.evaluation.io import load_depth_map
 
     pred_dir, gt_dir = os.fspath(pred_dir), os.fspath(gt_dir)
     preds = _depth_files(pred_dir)

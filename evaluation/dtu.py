@@ -33,9 +33,9 @@ from typing import Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..runtime.errors import InputError
-from .pointcloud import EmptyCloudError, as_points, canonical_order, distance_metrics, nearest_distances
-from .progress import ProgressFn, report
+from pvamvs.core.errors import InputError
+from pvamvs.evaluation.pointcloud import EmptyCloudError, as_points, canonical_order, distance_metrics, nearest_distances
+from pvamvs.evaluation.progress import ProgressFn, report
 
 # Official constants (millimetres).
 DOWNSAMPLE_MM = 0.2  # reducePts_haa radius used by BaseEvalMain_web.m

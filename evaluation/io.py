@@ -9,9 +9,9 @@ import os
 
 import numpy as np
 
-from ..runtime.errors import InputError
-from ..runtime.pfm import read_pfm
-from .mesh import sample_surface
+from pvamvs.core.errors import InputError
+from pvamvs.core.pfm import read_pfm
+from pvamvs.evaluation.mesh import sample_surface
 
 DEFAULT_MESH_SAMPLES = 1_000_000
 

@@ -19,7 +19,7 @@ from typing import Literal, Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .progress import ProgressFn, report
+from pvamvs.evaluation.progress import ProgressFn, report
 
 # Keys of every point-cloud result, in the order the command line prints them.
 METRIC_KEYS = ("points", "accuracy", "completeness", "overall", "precision", "recall", "fscore")

@@ -16,9 +16,9 @@ from typing import Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..runtime.errors import InputError
-from .pointcloud import EmptyCloudError, as_points, canonical_order, distance_metrics, nearest_distances
-from .progress import ProgressFn
+from pvamvs.core.errors import InputError
+from pvamvs.evaluation.pointcloud import EmptyCloudError, as_points, canonical_order, distance_metrics, nearest_distances
+from pvamvs.evaluation.progress import ProgressFn
 
 # Per-scene tau (metres) of the toolbox's ``scenes_tau_dict``: the training scenes, the only
 # ones with public ground truth.

@@ -6,9 +6,9 @@ import os
 import sys
 import time
 
-from pvamvs.runtime.cli_support import add_debug_flag, finite, run_cli
-from pvamvs.runtime.errors import InputError
-from pvamvs.runtime.model_io import check_fusion_conf
+from pvamvs.core.cli_support import add_debug_flag, finite, run_cli
+from pvamvs.core.errors import InputError
+from pvamvs.core.onnx_contract import check_fusion_conf
 
 # The released evaluation setting: N=5 views, D=192 planes at each of 3 levels.
 DEFAULT_VIEWS = 5

@@ -16,10 +16,8 @@ import numpy as np
 import onnx
 import torch
 
-from pvamvs.models.layers import FORMULATIONS, export_formulation
-from pvamvs.models.network import DepthNet
-from pvamvs.runtime.atomic import atomic_path
-from pvamvs.runtime.model_io import (
+from pvamvs.core.atomic import atomic_path
+from pvamvs.core.onnx_contract import (
     CACHED_FEATURES,
     FEATURE_CACHE_FORMAT,
     FEATURE_GIVEN,
@@ -27,9 +25,11 @@ from pvamvs.runtime.model_io import (
     INPUTS,
     OUTPUTS,
     SIZE_MULTIPLE,
-    check_fusion_conf,
     ModelInfo,
+    check_fusion_conf,
 )
+from pvamvs.models.layers import FORMULATIONS, export_formulation
+from pvamvs.models.network import DepthNet
 
 OPSET = 17
 
@@ -225,7 +225,7 @@ def export_onnx(
     (planes only): format 2, with the optional feature-cache inputs and the
     ``features`` output; without it the file has format 1's exact signature.
     ``fusion_conf``: the model's calibrated photometric threshold, recorded as
-    ``pva.fusion_conf`` (see :mod:`pvamvs.runtime.model_io`).
+    ``pva.fusion_conf`` (see :mod:`pvamvs.core.onnx_contract`).
     Raises RuntimeError when onnxruntime and torch disagree beyond tolerance.
     """
     if formulation not in FORMULATIONS:

@@ -18,9 +18,9 @@ Modules, one job each: ``geometry`` (reprojection and the consistency check),
 ``naive`` (the straightforward implementation the tests and bench compare with),
 ``testscene`` (analytic scenes for tests and bench).
 """
-from .filter_fuse import FusionOptions, ViewStats, fuse_depth_maps, map_camera
-from .mmp import MMPOptions, MMPViewStats, mmp_aggregate
-from .ply import read_ply, write_ply
+from pvamvs.core.ply import read_ply, write_ply
+from pvamvs.fusion.filter_fuse import FusionOptions, ViewStats, fuse_depth_maps, map_camera
+from pvamvs.fusion.mmp import MMPOptions, MMPViewStats, mmp_aggregate
 
 __all__ = [
     "FusionOptions",

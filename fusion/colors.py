@@ -13,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .geometry import remap_flat
+from pvamvs.fusion.geometry import remap_flat
 
 
 def sample_colors(image: np.ndarray, x: np.ndarray, y: np.ndarray, map_shape: tuple[int, int]) -> np.ndarray:

@@ -16,8 +16,8 @@ from typing import Iterable
 
 import numpy as np
 
-from ..runtime.errors import InputError
-from ..runtime.pfm import read_pfm
+from pvamvs.core.errors import InputError
+from pvamvs.core.pfm import read_pfm
 
 
 def _read_map(path: str) -> np.ndarray:

@@ -48,43 +48,31 @@ from typing import Callable, Mapping, Sequence, Union
 
 import numpy as np
 
-from ..runtime.camera import Camera
-from .colors import sample_colors
-from .geometry import Workspace, backproject, check_consistency, prepare_depth
-from .resample import upsample_bilinear
-from .voxel import voxel_downsample
+from pvamvs.core.camera import Camera
+from pvamvs.core.options import FINITE, NONNEG_INT, POSITIVE, POSITIVE_INT, check_options, option
+from pvamvs.fusion.colors import sample_colors
+from pvamvs.fusion.geometry import Workspace, backproject, check_consistency, prepare_depth
+from pvamvs.fusion.resample import upsample_bilinear
+from pvamvs.fusion.voxel import voxel_downsample
 
 ImageSource = Union[Mapping[int, np.ndarray], Callable[[int], np.ndarray], None]
 
 
 @dataclass(frozen=True)
 class FusionOptions:
-    conf: float = 0.9
-    min_views: int = 3
-    reproj: float = 1.0
-    rel_depth: float = 0.01
-    max_sources: int | None = None
-    upsample: int = 1
-    voxel: float | None = None
-    geo_all_pixels: bool = False
-    keep_masks: bool = False
-    workers: int = 1
+    conf: float = option(0.9, "photometric threshold: keep confidence > this", FINITE)
+    min_views: int = option(3, "keep pixels consistent in >= this many sources", NONNEG_INT)
+    reproj: float = option(1.0, "geometric check: reprojection error < this, map pixels", POSITIVE)
+    rel_depth: float = option(0.01, "geometric check: relative depth difference < this", POSITIVE)
+    max_sources: int | None = option(None, "check at most this many listed sources per view (default all)", POSITIVE_INT)
+    upsample: int = option(1, "fuse maps upsampled by this factor (PVA-MVSNet: 2, with --reproj 0.5 --rel-depth 0.005)", POSITIVE_INT)
+    voxel: float | None = option(None, "down-sample the cloud to one point per voxel of this size", POSITIVE)
+    geo_all_pixels: bool = option(False, "run the geometric check on every pixel, not only photometric survivors", cli=False)
+    keep_masks: bool = option(False, "keep each view's photo/geo/final masks in its stats", cli=False)
+    workers: int = option(1, "reference views fused at once, in threads", POSITIVE_INT)
 
     def __post_init__(self) -> None:
-        if int(self.workers) != self.workers or self.workers < 1:
-            raise ValueError(f"workers must be a positive integer, got {self.workers}")
-        if not np.isfinite(self.conf):
-            raise ValueError(f"conf must be a number, got {self.conf}")
-        if self.min_views < 0:
-            raise ValueError(f"min_views must be >= 0, got {self.min_views}")
-        if not self.reproj > 0 or not self.rel_depth > 0:
-            raise ValueError(f"reproj and rel_depth must be > 0, got {self.reproj}, {self.rel_depth}")
-        if self.max_sources is not None and self.max_sources < 1:
-            raise ValueError(f"max_sources must be >= 1, got {self.max_sources}")
-        if int(self.upsample) != self.upsample or self.upsample < 1:
-            raise ValueError(f"upsample must be a positive integer, got {self.upsample}")
-        if self.voxel is not None and not (self.voxel > 0 and np.isfinite(self.voxel)):
-            raise ValueError(f"voxel must be > 0, got {self.voxel}")
+        check_options(self)
 
 
 @dataclass

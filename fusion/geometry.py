@@ -60,7 +60,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from ..runtime.camera import Camera
+from pvamvs.core.camera import Camera
 
 # Pixel-source pairs per chunk: a chunk of CHUNK // S pixels is checked against all
 # S sources at once, in [S, m] arrays. Few NumPy calls per pair are what let two

@@ -39,31 +39,23 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..runtime.camera import Camera
-from .geometry import check_consistency, prepare_depth
+from pvamvs.core.camera import Camera
+from pvamvs.core.options import FINITE, NONNEG_INT, POSITIVE, POSITIVE_INT, check_options, option
+from pvamvs.fusion.geometry import check_consistency, prepare_depth
 
 
 @dataclass(frozen=True)
 class MMPOptions:
-    eps_low: float = 0.5
-    eps_high: float = 0.9
-    reproj: float = 1.0
-    rel_depth: float = 0.01
-    min_views: int = 3
-    max_sources: int | None = None
-    edge_rel: float = 0.05
+    eps_low: float = option(0.5, "MMP: replace level-k pixels with confidence < this", FINITE, flag="--mmp-low")
+    eps_high: float = option(0.9, "MMP: by level-k+1 pixels with confidence > this", FINITE, flag="--mmp-high")
+    reproj: float = option(1.0, "MMP: reprojection error limit, map pixels", POSITIVE, cli=False)
+    rel_depth: float = option(0.01, "MMP: relative depth difference limit", POSITIVE, cli=False)
+    min_views: int = option(3, "MMP: consistent sources needed", NONNEG_INT, cli=False)
+    max_sources: int | None = option(None, "MMP: sources checked per view", POSITIVE_INT, cli=False)
+    edge_rel: float = option(0.05, "MMP: coarse neighbours differing in depth by more than this fraction straddle an edge", POSITIVE, flag="--mmp-edge-rel")
 
     def __post_init__(self) -> None:
-        if not self.edge_rel > 0:
-            raise ValueError(f"edge_rel must be > 0, got {self.edge_rel}")
-        if not (np.isfinite(self.eps_low) and np.isfinite(self.eps_high)):
-            raise ValueError(f"eps_low/eps_high must be numbers, got {self.eps_low}, {self.eps_high}")
-        if not self.reproj > 0 or not self.rel_depth > 0:
-            raise ValueError(f"reproj and rel_depth must be > 0, got {self.reproj}, {self.rel_depth}")
-        if self.min_views < 0:
-            raise ValueError(f"min_views must be >= 0, got {self.min_views}")
-        if self.max_sources is not None and self.max_sources < 1:
-            raise ValueError(f"max_sources must be >= 1, got {self.max_sources}")
+        check_options(self)
 
 
 class _Upsampling:

@@ -15,7 +15,7 @@ from typing import Mapping, Sequence
 import cv2
 import numpy as np
 
-from ..runtime.camera import Camera
+from pvamvs.core.camera import Camera
 
 
 def _reproject(depth_ref, K_ref, E_ref, depth_src, K_src, E_src):

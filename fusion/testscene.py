@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..runtime.camera import Camera
+from pvamvs.core.camera import Camera
 
 SPHERE_RADIUS = 100.0
 PLANE_Z = -120.0

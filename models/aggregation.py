@@ -21,7 +21,7 @@ from typing import Callable
 import torch
 import torch.nn as nn
 
-from .layers import ExportableGroupNorm, groups_for, sum_square
+from pvamvs.models.layers import ExportableGroupNorm, groups_for, sum_square
 
 Warp = Callable[[int], torch.Tensor]
 

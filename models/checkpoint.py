@@ -14,10 +14,9 @@ from dataclasses import replace
 
 import torch
 
-from pvamvs.runtime.errors import InputError
-
-from .config import DEFAULT_COST_SIGN, ModelConfig
-from .network import DepthNet
+from pvamvs.core.errors import InputError
+from pvamvs.models.config import DEFAULT_COST_SIGN, ModelConfig
+from pvamvs.models.network import DepthNet
 
 
 def _strip_module(state: dict) -> dict:

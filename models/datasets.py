@@ -36,12 +36,12 @@ import cv2
 import numpy as np
 from torch.utils.data import Dataset
 
-from pvamvs.runtime.camera import Camera
-from pvamvs.runtime.errors import InputError
-from pvamvs.runtime.hypotheses import depth_hypotheses
-from pvamvs.runtime.images import load_image
-from pvamvs.runtime.mvsnet_format import find_image, read_cam_file, read_pair_file
-from pvamvs.runtime.pfm import read_pfm
+from pvamvs.core.camera import Camera
+from pvamvs.core.errors import InputError
+from pvamvs.core.hypotheses import depth_hypotheses
+from pvamvs.core.images import load_image
+from pvamvs.core.mvsnet_files import find_image, read_cam_file, read_pair_file
+from pvamvs.core.pfm import read_pfm
 
 STRIDE = 4  # network depth maps are 1/4 of the image
 SIZE_MULTIPLE = 32

@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from .layers import ConvBnReLU, ConvGnReLU, DeconvGnReLU
+from pvamvs.models.layers import ConvBnReLU, ConvGnReLU, DeconvGnReLU
 
 FEATURE_CHANNELS = 32
 

@@ -5,13 +5,13 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .aggregation import GatedAggregation, PixelGate, ReleasedVoxelGate, VarianceAggregation, VoxelGate
-from .config import ModelConfig
-from .features import FeatureNet, UNetDS2GN
-from .heads import photometric_confidence, soft_argmin
-from .layers import ChunkOrder, active_formulation
-from .regularization import CostRegNet, RegNetUS0GN
-from .warping import sweep_grid, warp_features, warp_planes
+from pvamvs.models.aggregation import GatedAggregation, PixelGate, ReleasedVoxelGate, VarianceAggregation, VoxelGate
+from pvamvs.models.config import ModelConfig
+from pvamvs.models.features import FeatureNet, UNetDS2GN
+from pvamvs.models.heads import photometric_confidence, soft_argmin
+from pvamvs.models.layers import ChunkOrder, active_formulation
+from pvamvs.models.regularization import CostRegNet, RegNetUS0GN
+from pvamvs.models.warping import sweep_grid, warp_features, warp_planes
 
 # Depth planes per chunk of the "planes" formulation's cost volume: small
 # enough that a chunk's warped features stay in cache, large enough that the

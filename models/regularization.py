@@ -3,14 +3,13 @@ from __future__ import annotations
 
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 
-from .layers import (
+from pvamvs.models.layers import (
+    ChunkOrder,
     ConvBnReLU3D,
     ConvGnReLU3D,
     deconv3d,
     plane_block,
-    ChunkOrder,
     plane_blocks_streamed,
     plane_conv3d,
     plane_pointwise,

@@ -33,15 +33,14 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, Subset
 
-from pvamvs.runtime.cli_support import add_debug_flag, nonneg_float, positive, run_cli
-from pvamvs.runtime.errors import InputError
-
-from .checkpoint import read_checkpoint, save_checkpoint
-from .config import ARCHS, DEFAULT_COST_SIGN, ModelConfig
-from .datasets import FORMATS, Augment
-from .losses import masked_l1, plane_cross_entropy
-from .network import DepthNet
-from .warping import relative_projection
+from pvamvs.core.cli_support import add_debug_flag, nonneg_float, positive, run_cli
+from pvamvs.core.errors import InputError
+from pvamvs.models.checkpoint import read_checkpoint, save_checkpoint
+from pvamvs.models.config import ARCHS, DEFAULT_COST_SIGN, ModelConfig
+from pvamvs.models.datasets import FORMATS, Augment
+from pvamvs.models.losses import masked_l1, plane_cross_entropy
+from pvamvs.models.network import DepthNet
+from pvamvs.models.warping import relative_projection
 
 PROG = "pva-train"
 

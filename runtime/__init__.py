@@ -1,14 +1,13 @@
-"""Torch-free inference: scenes in, ONNX Runtime, depth and confidence maps out.
+"""Torch-free scenes and inference: scene folders in, ONNX Runtime, depth and confidence maps out.
 
-See :mod:`pvamvs.runtime.api` for the embedding API. Names are imported on first
-use so that ``import pvamvs.runtime.errors`` (used everywhere) stays light.
+Names are imported on first use, so that importing one module (a scene reader,
+say) does not load onnxruntime.
 """
 from importlib import import_module
 
 _EXPORTS = {
-    "Camera": "camera", "DepthModel": "onnx_model", "DepthResult": "onnx_model", "InferOptions": "pipeline",
-    "InputError": "errors", "Reconstruction": "api", "Scene": "scene", "View": "scene",
-    "infer_scene": "pipeline", "load_scene": "scene_loader", "reconstruct": "api",
+    "DepthModel": "onnx_model", "DepthResult": "onnx_model", "Scene": "scene", "View": "scene",
+    "bundled_model_path": "bundled", "load_scene": "scene_loader",
 }
 __all__ = sorted(_EXPORTS)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from importlib import resources
 
-from .errors import InputError
+from pvamvs.core.errors import InputError
 
 
 def bundled_model_path() -> str:

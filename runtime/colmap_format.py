@@ -13,9 +13,9 @@ import struct
 
 import numpy as np
 
-from .camera import Camera
-from .errors import InputError
-from .scene import Scene, View
+from pvamvs.core.camera import Camera
+from pvamvs.core.errors import InputError
+from pvamvs.runtime.scene import Scene, View
 
 # id: (name, parameter count)
 CAMERA_MODELS = {

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .camera import Camera
-from .errors import InputError
-from .scene import Scene
+from pvamvs.core.camera import Camera
+from pvamvs.core.errors import InputError
+from pvamvs.runtime.scene import Scene
 
 MIN_POINTS = 8
 

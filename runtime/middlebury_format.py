@@ -12,9 +12,9 @@ import os
 
 import numpy as np
 
-from .camera import Camera
-from .errors import InputError
-from .scene import Scene, View
+from pvamvs.core.camera import Camera
+from pvamvs.core.errors import InputError
+from pvamvs.runtime.scene import Scene, View
 
 
 def find_par_file(root: str) -> str | None:

@@ -9,9 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 import onnxruntime as ort
 
-from .camera import Camera, relative_projection
-from .errors import InputError
-from .model_io import (
+from pvamvs.core.camera import Camera, relative_projection
+from pvamvs.core.errors import InputError
+from pvamvs.core.onnx_contract import (
     CACHED_FEATURES,
     FEATURE_CACHE_FORMAT,
     FEATURE_GIVEN,
@@ -22,25 +22,7 @@ from .model_io import (
     SIZE_MULTIPLE,
     ModelInfo,
 )
-
-PROVIDERS = {
-    "cpu": "CPUExecutionProvider",
-    "cuda": "CUDAExecutionProvider",
-    "openvino": "OpenVINOExecutionProvider",
-}
-
-
-def choose_providers(provider: str = "auto") -> list[str]:
-    """``auto``: CUDA when this onnxruntime offers it, else CPU."""
-    available = ort.get_available_providers()
-    if provider == "auto":
-        return [PROVIDERS["cuda"], PROVIDERS["cpu"]] if PROVIDERS["cuda"] in available else [PROVIDERS["cpu"]]
-    name = PROVIDERS.get(provider)
-    if name is None:
-        raise InputError(None, f"unknown provider {provider!r} (choose auto, {', '.join(PROVIDERS)})")
-    if name not in available:
-        raise InputError(None, f"provider {provider} is not available in this onnxruntime (has: {', '.join(available)})")
-    return [name] if name == PROVIDERS["cpu"] else [name, PROVIDERS["cpu"]]
+from pvamvs.runtime.providers import choose_providers
 
 
 @dataclass

@@ -12,10 +12,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .camera import Camera
-from .images import load_image
-from .model_io import SIZE_MULTIPLE
-from .scene import View
+from pvamvs.core.camera import Camera
+from pvamvs.core.images import load_image
+from pvamvs.core.onnx_contract import SIZE_MULTIPLE
+from pvamvs.runtime.scene import View
 
 
 def base_image(view: View, max_size: int | None = None) -> tuple[np.ndarray, Camera]:

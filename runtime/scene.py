@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera import Camera
+from pvamvs.core.camera import Camera
 
 
 @dataclass

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import os
 
-from .colmap_format import find_sparse_model, read_colmap_scene
-from .depth_range import assign_depth_ranges
-from .errors import InputError
-from .middlebury_format import find_par_file, read_middlebury_scene
-from .mvsnet_format import is_mvsnet_scene, read_mvsnet_scene
-from .scene import Scene
-from .view_selection import select_views
+from pvamvs.core.errors import InputError
+from pvamvs.runtime.colmap_format import find_sparse_model, read_colmap_scene
+from pvamvs.runtime.depth_range import assign_depth_ranges
+from pvamvs.runtime.middlebury_format import find_par_file, read_middlebury_scene
+from pvamvs.runtime.mvsnet_format import is_mvsnet_scene, read_mvsnet_scene
+from pvamvs.runtime.scene import Scene
+from pvamvs.runtime.view_selection import select_views
 
 FORMATS = ("mvsnet", "colmap", "middlebury")
 

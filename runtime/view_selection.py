@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scene import Scene
+from pvamvs.runtime.scene import Scene
 
 THETA0, SIGMA_LOW, SIGMA_HIGH = 5.0, 1.0, 10.0
 
@@ -80,11 +80,3 @@ def select_views(scene: Scene, num_sources: int = 10) -> dict[int, list[tuple[in
         order = [b for b in np.argsort(-scores, kind="stable") if scores[b] > 0][:num_sources]
         pairs[vid] = [(ids[b], float(scores[b])) for b in order]
     return pairs
-
-
-def format_pair_file(pairs: dict[int, list[tuple[int, float]]]) -> str:
-    lines = [str(len(pairs))]
-    for ref in sorted(pairs):
-        lines.append(str(ref))
-        lines.append(" ".join([str(len(pairs[ref]))] + [f"{s} {score:.6f}" for s, score in pairs[ref]]))
-    return "\n".join(lines) + "\n"

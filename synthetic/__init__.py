@@ -10,11 +10,11 @@ NumPy and OpenCV only (``pva-demo`` runs without torch). Entry points::
 
 Command line: ``python -m pvamvs.synthetic {scene,scenes,dtu,gt-cloud} ...``.
 """
-from .composition import MIXES
-from .generate import generate_dtu_layout, generate_scene, generate_scenes
-from .ground_truth import gt_points, median_scene_depth, read_scene_depths, scene_gt_points
-from .rigs import RIGS
-from .scene import RenderedScene, render_scene
+from pvamvs.synthetic.composition import MIXES
+from pvamvs.synthetic.generate import generate_dtu_layout, generate_scene, generate_scenes
+from pvamvs.synthetic.ground_truth import gt_points, median_scene_depth, read_scene_depths, scene_gt_points
+from pvamvs.synthetic.rigs import RIGS
+from pvamvs.synthetic.scene import RenderedScene, render_scene
 
 __all__ = [
     "MIXES",

@@ -15,12 +15,11 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from pvamvs.runtime.cli_support import add_debug_flag, run_cli
-
-from .composition import MIXES
-from .generate import generate_dtu_layout, generate_scene, generate_scenes
-from .ground_truth import median_scene_depth, read_scene_depths, gt_points
-from .rigs import RIGS
+from pvamvs.core.cli_support import add_debug_flag, run_cli
+from pvamvs.synthetic.composition import MIXES
+from pvamvs.synthetic.generate import generate_dtu_layout, generate_scene, generate_scenes
+from pvamvs.synthetic.ground_truth import gt_points, median_scene_depth, read_scene_depths
+from pvamvs.synthetic.rigs import RIGS
 
 PROG = "pva-synth"
 
@@ -113,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
         scenes = generate_dtu_layout(args.out, args.seeds, n_lights=args.lights, rig_seed=args.rig_seed, split=args.split, overwrite=args.overwrite, **common)
         print(f"{args.out}: {len(scenes)} scans x {args.views} views x {args.lights} lightings ({time.perf_counter() - t0:.1f} s)")
     else:
-        from pvamvs.fusion.ply import write_ply
+        from pvamvs.core.ply import write_ply
 
         cams, depths = read_scene_depths(args.scene)
         pts = gt_points(cams, depths, args.step)

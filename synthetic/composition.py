@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .primitives import KINDS, Ground, Primitive, Room, rotation_zyx
-from .rigs import Rig
-from .textures import TEXTURE_SIZE, Texture, random_texture
+from pvamvs.synthetic.primitives import KINDS, Ground, Primitive, Room, rotation_zyx
+from pvamvs.synthetic.rigs import Rig
+from pvamvs.synthetic.textures import TEXTURE_SIZE, Texture, random_texture
 
 
 @dataclass(frozen=True)

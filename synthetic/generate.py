@@ -14,13 +14,12 @@ from typing import Iterable
 
 import numpy as np
 
-from pvamvs.runtime.atomic import write_bytes_atomic
-from pvamvs.runtime.errors import InputError
-
-from .layouts import FEATURE_STRIDE, prepare_folder, write_dtu_cameras, write_dtu_scan, write_list, write_mvsnet_scene
-from .pairs import pair_lists, view_scores
-from .rigs import arc_rig
-from .scene import RIG_STREAM, RenderedScene, depth_range, render_scene, with_range
+from pvamvs.core.atomic import write_bytes_atomic
+from pvamvs.core.errors import InputError
+from pvamvs.synthetic.layouts import FEATURE_STRIDE, prepare_folder, write_dtu_cameras, write_dtu_scan, write_list, write_mvsnet_scene
+from pvamvs.synthetic.pairs import pair_lists, view_scores
+from pvamvs.synthetic.rigs import arc_rig
+from pvamvs.synthetic.scene import RIG_STREAM, RenderedScene, depth_range, render_scene, with_range
 
 
 def generate_scene(

@@ -13,12 +13,11 @@ import os
 
 import numpy as np
 
-from pvamvs.runtime.camera import Camera
-from pvamvs.runtime.errors import InputError
-from pvamvs.runtime.mvsnet_format import read_cam_file, read_pair_file
-from pvamvs.runtime.pfm import read_pfm
-
-from .pairs import sample_points
+from pvamvs.core.camera import Camera
+from pvamvs.core.errors import InputError
+from pvamvs.core.mvsnet_files import read_cam_file, read_pair_file
+from pvamvs.core.pfm import read_pfm
+from pvamvs.synthetic.pairs import sample_points
 
 
 def gt_points(cameras: list[Camera] | dict[int, Camera], depths, step: int = 4) -> np.ndarray:

@@ -27,14 +27,12 @@ import os
 import cv2
 import numpy as np
 
-from pvamvs.runtime.atomic import write_bytes_atomic
-from pvamvs.runtime.cam_writer import format_cam
-from pvamvs.runtime.camera import Camera
-from pvamvs.runtime.errors import InputError
-from pvamvs.runtime.pfm import write_pfm
-
-from .pairs import format_pair_file
-from .scene import RenderedScene
+from pvamvs.core.atomic import write_bytes_atomic
+from pvamvs.core.camera import Camera
+from pvamvs.core.errors import InputError
+from pvamvs.core.mvsnet_files import format_cam, write_pair_file
+from pvamvs.core.pfm import write_pfm
+from pvamvs.synthetic.scene import RenderedScene
 
 FEATURE_STRIDE = 4  # the network's depth maps are 1/4 of the image
 
@@ -73,7 +71,7 @@ def write_mvsnet_scene(out_dir: str | os.PathLike, scene: RenderedScene, overwri
         write_png(os.path.join(out_dir, "images", f"{i:08d}.png"), imgs[0])
         write_bytes_atomic(os.path.join(out_dir, "cams", f"{i:08d}_cam.txt"), cam_text(cam).encode())
         write_pfm(os.path.join(out_dir, "depths", f"{i:08d}.pfm"), depth)
-    write_bytes_atomic(os.path.join(out_dir, "pair.txt"), format_pair_file(scene.pairs).encode())
+    write_pair_file(os.path.join(out_dir, "pair.txt"), scene.pairs)
     write_bytes_atomic(os.path.join(out_dir, "scene.json"), (json.dumps(scene.params(), indent=1) + "\n").encode())
     return out_dir
 
@@ -88,7 +86,7 @@ def write_dtu_cameras(root: str, cameras: list[Camera], pairs) -> None:
     for i, cam in enumerate(cameras):
         small = cam.scaled(1.0 / FEATURE_STRIDE)
         write_bytes_atomic(os.path.join(root, "Cameras", "train", f"{i:08d}_cam.txt"), cam_text(small).encode())
-    write_bytes_atomic(os.path.join(root, "Cameras", "pair.txt"), format_pair_file(pairs).encode())
+    write_pair_file(os.path.join(root, "Cameras", "pair.txt"), pairs)
 
 
 def write_dtu_scan(root: str, scene: RenderedScene) -> str:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pvamvs.runtime.camera import Camera
+from pvamvs.core.camera import Camera
 
 THETA0, SIGMA1, SIGMA2 = 5.0, 1.0, 10.0
 
@@ -81,12 +81,3 @@ def pair_lists(scores: np.ndarray, max_sources: int = 10) -> dict[int, list[tupl
         order = [j for j in np.argsort(-scores[i], kind="stable") if j != i and scores[i, j] > 0]
         out[i] = [(int(j), float(scores[i, j])) for j in order[:max_sources]]
     return out
-
-
-def format_pair_file(pairs: dict[int, list[tuple[int, float]]]) -> str:
-    lines = [str(len(pairs))]
-    for ref in sorted(pairs):
-        srcs = pairs[ref]
-        lines.append(str(ref))
-        lines.append(" ".join([str(len(srcs))] + [f"{j} {s:.4f}" for j, s in srcs]))
-    return "\n".join(lines) + "\n"

@@ -20,10 +20,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pvamvs.runtime.camera import Camera
-
-from .composition import SceneContent
-from .primitives import Ground
+from pvamvs.core.camera import Camera
+from pvamvs.synthetic.composition import SceneContent
+from pvamvs.synthetic.primitives import Ground
 
 SHADOW_EPS = 1e-4
 

@@ -1,6 +1,6 @@
 """Camera rigs: DTU-like object-centred arcs and walk-throughs.
 
-A rig is a list of cameras (``pvamvs.runtime.camera.Camera``: K in image
+A rig is a list of cameras (``pvamvs.core.camera.Camera``: K in image
 pixels, world->camera extrinsic with x right, y down, z forward; world z up)
 and the ground region the cameras look at, where the scene puts its objects.
 """
@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pvamvs.runtime.camera import Camera
+from pvamvs.core.camera import Camera
 
 RIGS = ("arc", "walk")
 

@@ -10,12 +10,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pvamvs.runtime.camera import Camera
-
-from .composition import MIXES, SceneContent, compose_scene
-from .pairs import pair_lists, view_scores
-from .render import random_look, render_view
-from .rigs import RIGS, Rig, make_rig
+from pvamvs.core.camera import Camera
+from pvamvs.synthetic.composition import MIXES, SceneContent, compose_scene
+from pvamvs.synthetic.pairs import pair_lists, view_scores
+from pvamvs.synthetic.render import random_look, render_view
+from pvamvs.synthetic.rigs import RIGS, Rig, make_rig
 
 # Purposes of the random streams (the second element of each stream's key).
 SCENE_STREAM, VIEW_STREAM, RIG_STREAM = 0, 1, 2

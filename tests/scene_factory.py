@@ -6,8 +6,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pvamvs.runtime.camera import Camera
-from pvamvs.runtime.cam_writer import format_cam
+from pvamvs.core.camera import Camera
+from pvamvs.core.mvsnet_files import format_cam
 
 
 def write_scene(root: Path, n_views: int = 4, size=(96, 64), seed: int = 0, depth=(1.0, 0.05, 16)) -> Path:

@@ -6,14 +6,13 @@ import numpy as np
 import onnx
 import pytest
 import torch
+from conftest import run_cmd
 from onnx import TensorProto, helper
+from scene_factory import write_scene
 
+from pvamvs.core.pfm import read_pfm, write_pfm
 from pvamvs.models import ModelConfig, build_model
 from pvamvs.models.checkpoint import save_checkpoint
-from pvamvs.runtime.pfm import read_pfm, write_pfm
-
-from conftest import run_cmd
-from scene_factory import write_scene
 
 
 @pytest.fixture(scope="module")

@@ -4,9 +4,9 @@ import os
 import pytest
 import torch
 
+from pvamvs.core.errors import InputError
 from pvamvs.models import ModelConfig, build_model
 from pvamvs.models.checkpoint import load_checkpoint, save_checkpoint
-from pvamvs.runtime.errors import InputError
 
 
 def released_state(arch="vamvsnet", seed=0):

@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
+from pvamvs.core.errors import InputError
+from pvamvs.core.hypotheses import depth_hypotheses
 from pvamvs.models.datasets import Augment, BlendedMVSDataset, DTUDataset, SyntheticDataset
-from pvamvs.runtime.errors import InputError
-from pvamvs.runtime.hypotheses import depth_hypotheses
 from pvamvs.synthetic import generate_dtu_layout, generate_scene
 
 SIZE = (96, 64)  # rendered; samples are cropped to 64x32 or 96x64

@@ -3,13 +3,12 @@ import json
 
 import pytest
 import torch
+from conftest import run_cmd
 
+from pvamvs.core.errors import InputError
 from pvamvs.models import ModelConfig, build_model
 from pvamvs.models.checkpoint import save_checkpoint
 from pvamvs.runtime.bundled import bundled_model_path
-from pvamvs.runtime.errors import InputError
-
-from conftest import run_cmd
 
 
 def test_demo_runs_and_reports_metrics(tmp_path):

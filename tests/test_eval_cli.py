@@ -13,13 +13,13 @@ import pytest
 import scipy.io
 import trimesh
 
+from pvamvs.core.errors import InputError
+from pvamvs.core.pfm import write_pfm
 from pvamvs.evaluation import METRIC_KEYS, dtu_metrics, tanks_metrics
 from pvamvs.evaluation.cli import main
 from pvamvs.evaluation.dtu import load_obs_mask, load_plane
 from pvamvs.evaluation.progress import terminal_progress
 from pvamvs.evaluation.tanks import load_crop
-from pvamvs.runtime.errors import InputError
-from pvamvs.runtime.pfm import write_pfm
 
 
 def grid(n=5, spacing=1.0):

@@ -6,10 +6,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from pvamvs.core.errors import InputError
+from pvamvs.core.pfm import write_pfm
 from pvamvs.evaluation import DEPTH_KEYS, combine_depth_errors, depth_map_errors
 from pvamvs.evaluation.depthmaps import depth_folder_errors
-from pvamvs.runtime.errors import InputError
-from pvamvs.runtime.pfm import write_pfm
 
 
 def test_hand_checked_view():

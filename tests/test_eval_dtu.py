@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
+from pvamvs.core.errors import InputError
 from pvamvs.evaluation import EmptyCloudError, ObsMask, dtu_metrics
 from pvamvs.evaluation.dtu import (
     above_plane,
@@ -19,7 +20,6 @@ from pvamvs.evaluation.dtu import (
     reduce_points,
     visiting_order,
 )
-from pvamvs.runtime.errors import InputError
 
 
 def sequential_reduce(points, min_dist, visit):

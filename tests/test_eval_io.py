@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import trimesh
 
+from pvamvs.core.errors import InputError
+from pvamvs.core.pfm import write_pfm
 from pvamvs.evaluation.io import load_depth_map, load_points
 from pvamvs.evaluation.mesh import sample_surface
-from pvamvs.runtime.errors import InputError
-from pvamvs.runtime.pfm import write_pfm
 
 # Two triangles in z = 0: a 2x2 one (area 2) and a 1x1 one (area 0.5) far from it.
 VERTS = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [10, 0, 0], [11, 0, 0], [10, 1, 0]], dtype=float)

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.distance import cdist
 
+from pvamvs.core.errors import InputError
 from pvamvs.evaluation import CropVolume, EmptyCloudError, tanks_metrics
 from pvamvs.evaluation.tanks import (
     TANKS_TAU,
@@ -20,7 +21,6 @@ from pvamvs.evaluation.tanks import (
     scene_tau,
     voxel_downsample,
 )
-from pvamvs.runtime.errors import InputError
 
 
 def crop_json(polygon, axis="Z", lo=-1.0, hi=1.0):

@@ -1,18 +1,16 @@
 """pva-export on small random models: a valid, self-describing, dynamic-size ONNX file."""
-import json
 
 import numpy as np
 import onnx
 import onnxruntime as ort
 import pytest
 import torch
+from conftest import run_cmd
 
+from pvamvs.core.onnx_contract import INPUTS, ModelInfo
 from pvamvs.export.onnx_export import example_inputs
 from pvamvs.models import ModelConfig, build_model
 from pvamvs.models.checkpoint import load_checkpoint, save_checkpoint
-from pvamvs.runtime.model_io import INPUTS, ModelInfo
-
-from conftest import run_cmd
 
 
 @pytest.fixture(scope="module")

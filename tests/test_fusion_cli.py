@@ -9,15 +9,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-
 from conftest import run_cmd
-from pvamvs.fusion.cli import main
+
+from pvamvs.cli.fuse import main
+from pvamvs.core.mvsnet_files import format_cam
+from pvamvs.core.pfm import write_pfm
+from pvamvs.core.ply import read_ply
 from pvamvs.fusion.depth_io import read_depth_folder
 from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps
-from pvamvs.fusion.ply import read_ply
 from pvamvs.fusion.testscene import SyntheticScene, make_scene, perturb
-from pvamvs.runtime.cam_writer import format_cam
-from pvamvs.runtime.pfm import write_pfm
 
 MAP = (40, 30)  # depth maps; images are 4x larger
 
@@ -173,7 +173,7 @@ def test_cli_as_a_command(tmp_path):
 
 def test_fusion_never_imports_torch():
     code = (
-        "import sys; import pvamvs.fusion.cli, pvamvs.fusion.mmp, pvamvs.fusion.filter_fuse, "
+        "import sys; import pvamvs.cli.fuse, pvamvs.fusion.mmp, pvamvs.fusion.filter_fuse, "
         "pvamvs.fusion.naive, pvamvs.fusion.testscene; print('torch' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

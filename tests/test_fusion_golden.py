@@ -6,10 +6,10 @@ import json
 
 import cv2
 import numpy as np
-
 from conftest import shared_path
-from pvamvs.fusion.cli import main
-from pvamvs.fusion.ply import read_ply
+
+from pvamvs.cli.fuse import main
+from pvamvs.core.ply import read_ply
 
 
 def test_temple_reproduces_the_reference_cloud(tmp_path, capsys):

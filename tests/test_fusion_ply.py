@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from pvamvs.fusion.ply import read_ply, write_ply
-from pvamvs.runtime.errors import InputError
+from pvamvs.core.errors import InputError
+from pvamvs.core.ply import read_ply, write_ply
 
 
 def header(path) -> list[str]:

@@ -7,14 +7,14 @@ import cv2
 import numpy as np
 import pytest
 
+from pvamvs.core.camera import Camera
+from pvamvs.fusion import geometry
 from pvamvs.fusion.colors import sample_colors
 from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps, map_camera
-from pvamvs.fusion import geometry
 from pvamvs.fusion.geometry import backproject, check_consistency, prepare_depth
 from pvamvs.fusion.naive import naive_fuse
 from pvamvs.fusion.testscene import make_scene, perturb
 from pvamvs.fusion.voxel import voxel_downsample
-from pvamvs.runtime.camera import Camera
 
 
 @pytest.fixture(scope="module")

@@ -3,10 +3,9 @@
 Skips when ../shared (the golden outputs of PVA-MVSNet and MVSNet_pytorch) is absent.
 """
 import numpy as np
-
-from pvamvs.runtime.pfm import read_pfm
-
 from conftest import run_cmd, shared_path
+
+from pvamvs.core.pfm import read_pfm
 
 FLAGS = ["--levels", "1", "--depth-sampling", "linear", "--interval-scale", "1", "--no-fusion"]
 

@@ -4,16 +4,15 @@ import json
 import numpy as np
 import pytest
 import torch
+from conftest import run_cmd
+from scene_factory import write_scene
 
+from pvamvs.core.images import load_image
+from pvamvs.core.pfm import read_pfm
 from pvamvs.models import ModelConfig, build_model
 from pvamvs.models.checkpoint import save_checkpoint
 from pvamvs.models.warping import relative_projection
-from pvamvs.runtime.images import load_image
 from pvamvs.runtime.mvsnet_format import read_mvsnet_scene
-from pvamvs.runtime.pfm import read_pfm
-
-from conftest import run_cmd
-from scene_factory import write_scene
 
 
 @pytest.fixture(scope="module")
@@ -120,8 +119,8 @@ def test_default_run_fuses_a_cloud_trimesh_opens(exported, tmp_path):
 
 
 def test_python_api_matches_the_cli(exported, tmp_path):
-    from pvamvs.runtime import DepthModel, InferOptions, load_scene, reconstruct
     from pvamvs.fusion.filter_fuse import FusionOptions
+    from pvamvs.runtime import DepthModel, InferOptions, load_scene, reconstruct
 
     _, onnx_path = exported
     scene_dir = write_scene(tmp_path / "scene")
@@ -136,7 +135,7 @@ def test_python_api_matches_the_cli(exported, tmp_path):
 
 
 def scene_cx(scene_dir):
-    from pvamvs.runtime.mvsnet_format import read_cam_file
+    from pvamvs.core.mvsnet_files import read_cam_file
 
     return read_cam_file(scene_dir / "cams" / "00000002_cam.txt").K[0, 2]
 

@@ -2,13 +2,12 @@
 import numpy as np
 import pytest
 import torch
+from conftest import shared_path
 
 from pvamvs.models import ARCHS, ModelConfig, build_model
 from pvamvs.models.checkpoint import load_checkpoint
 from pvamvs.models.config import DEFAULT_COST_SIGN
 from pvamvs.models.warping import relative_projection
-
-from conftest import shared_path
 
 
 def small_inputs(n=3, d=8, h=64, w=64, seed=0):

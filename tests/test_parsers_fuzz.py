@@ -8,11 +8,11 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from pvamvs.core.errors import InputError
+from pvamvs.core.mvsnet_files import read_cam_file, read_pair_file
+from pvamvs.core.pfm import encode_pfm, read_pfm
 from pvamvs.runtime import colmap_format as colmap
-from pvamvs.runtime.errors import InputError
 from pvamvs.runtime.middlebury_format import read_par_file
-from pvamvs.runtime.mvsnet_format import read_cam_file, read_pair_file
-from pvamvs.runtime.pfm import encode_pfm, read_pfm
 
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 

@@ -11,6 +11,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from pvamvs.core.onnx_contract import CACHED_FEATURES, FEATURE_GIVEN, FEATURES, INPUTS, OUTPUTS, ModelInfo
 from pvamvs.export.onnx_export import example_inputs, export_onnx
 from pvamvs.models import ARCHS, ModelConfig, build_model
 from pvamvs.models.config import DEFAULT_COST_SIGN
@@ -25,7 +26,6 @@ from pvamvs.models.layers import (
     plane_deconv3d,
 )
 from pvamvs.models.warping import sweep_grid, warp_features, warp_planes
-from pvamvs.runtime.model_io import CACHED_FEATURES, FEATURE_GIVEN, FEATURES, INPUTS, OUTPUTS, ModelInfo
 from pvamvs.runtime.onnx_model import DepthModel
 
 
@@ -202,7 +202,7 @@ def test_feature_cache_gives_the_uncached_result(format2, given):
 def test_depth_model_reuses_features_across_references(format2):
     _, path = format2
     rng = np.random.default_rng(0)
-    from pvamvs.runtime.camera import Camera
+    from pvamvs.core.camera import Camera
 
     K = np.array([[40.0, 0, 48], [0, 40.0, 32], [0, 0, 1]])
     cams = []

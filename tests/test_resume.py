@@ -7,12 +7,11 @@ import time
 
 import pytest
 import torch
+from conftest import run_cmd
+from scene_factory import write_scene
 
 from pvamvs.models import ModelConfig, build_model
 from pvamvs.models.checkpoint import save_checkpoint
-
-from conftest import run_cmd
-from scene_factory import write_scene
 
 
 @pytest.fixture(scope="module")

@@ -4,16 +4,15 @@ import os
 import cv2
 import numpy as np
 import pytest
+from conftest import shared_path
 
+from pvamvs.core.errors import InputError
+from pvamvs.core.mvsnet_files import read_pair_file
 from pvamvs.runtime.colmap_format import read_colmap_scene
 from pvamvs.runtime.depth_range import range_from_bbox
-from pvamvs.runtime.errors import InputError
 from pvamvs.runtime.middlebury_format import read_par_file
-from pvamvs.runtime.mvsnet_format import read_pair_file
 from pvamvs.runtime.pyramid import base_image
 from pvamvs.runtime.scene_loader import detect_format, load_scene
-
-from conftest import shared_path
 
 pycolmap = pytest.importorskip("pycolmap", reason="pycolmap is a test dependency (pip install '.[test]')")
 

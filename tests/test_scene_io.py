@@ -1,15 +1,15 @@
 """Torch-free readers: PFM, MVSNet cam and pair files, images, hypotheses."""
+import cv2
 import numpy as np
 import pytest
-import cv2
 
-from pvamvs.runtime.camera import Camera, relative_projection
-from pvamvs.runtime.cam_writer import format_cam
-from pvamvs.runtime.errors import InputError
-from pvamvs.runtime.hypotheses import depth_hypotheses
-from pvamvs.runtime.images import load_image
-from pvamvs.runtime.mvsnet_format import read_cam_file, read_mvsnet_scene, read_pair_file
-from pvamvs.runtime.pfm import read_pfm, write_pfm
+from pvamvs.core.camera import Camera, relative_projection
+from pvamvs.core.errors import InputError
+from pvamvs.core.hypotheses import depth_hypotheses
+from pvamvs.core.images import load_image
+from pvamvs.core.mvsnet_files import format_cam, read_cam_file, read_pair_file
+from pvamvs.core.pfm import read_pfm, write_pfm
+from pvamvs.runtime.mvsnet_format import read_mvsnet_scene
 
 CAM = """extrinsic
 1 0 0 0.1

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from pvamvs.runtime.camera import Camera
+from pvamvs.core.camera import Camera
+from pvamvs.core.pfm import read_pfm
 from pvamvs.runtime.mvsnet_format import read_mvsnet_scene
-from pvamvs.runtime.pfm import read_pfm
 from pvamvs.synthetic import generate_dtu_layout, generate_scene, gt_points, render_scene, scene_gt_points
 from pvamvs.synthetic.__main__ import main as synth_main
 from pvamvs.synthetic.composition import SceneContent

@@ -11,13 +11,12 @@ import venv
 import numpy as np
 import pytest
 import torch
-
-from pvamvs.models import ModelConfig, build_model
-from pvamvs.models.checkpoint import save_checkpoint
-from pvamvs.runtime.pfm import read_pfm
-
 from conftest import REPO, SHARED, run_cmd
 from scene_factory import write_scene
+
+from pvamvs.core.pfm import read_pfm
+from pvamvs.models import ModelConfig, build_model
+from pvamvs.models.checkpoint import save_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +38,7 @@ def test_runtime_installs_without_torch(torch_free_env):
     py, bindir = torch_free_env
     proc = subprocess.run([py, "-c", "import torch"], capture_output=True, text=True)
     assert proc.returncode != 0 and "No module named 'torch'" in proc.stderr
-    mods = "pvamvs.runtime.cli, pvamvs.runtime.pipeline, pvamvs.runtime.scene_loader, pvamvs.fusion.cli, pvamvs.evaluation.cli"
+    mods = "pvamvs.cli.infer, pvamvs.pipeline.infer, pvamvs.runtime.scene_loader, pvamvs.cli.fuse, pvamvs.evaluation.cli"
     check = f"import sys, {mods}; assert 'torch' not in sys.modules; print('ok')"
     proc = subprocess.run([py, "-c", check], capture_output=True, text=True)
     assert proc.stdout.strip() == "ok", proc.stderr[-2000:]

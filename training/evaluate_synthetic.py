@@ -24,7 +24,7 @@ from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps
 from pvamvs.models.checkpoint import load_checkpoint
 from pvamvs.models.datasets import SyntheticDataset, read_list
 from pvamvs.models.train import network_inputs, summarise, depth_errors
-from pvamvs.runtime.mvsnet_format import read_pair_file
+from pvamvs.core.mvsnet_files import read_pair_file
 from pvamvs.synthetic import gt_points, median_scene_depth, read_scene_depths
 
 

@@ -6,7 +6,7 @@ import os
 import cv2
 import numpy as np
 
-from .atomic import write_bytes_atomic
+from pvamvs.core.atomic import write_bytes_atomic
 
 
 def colorize(values: np.ndarray, lo: float, hi: float, invalid: np.ndarray | None = None) -> np.ndarray:

@@ -6,7 +6,7 @@ import os
 import cv2
 import numpy as np
 
-from .errors import InputError
+from pvamvs.core.errors import InputError
 
 
 def load_image(path: str | os.PathLike) -> np.ndarray:

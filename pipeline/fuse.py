@@ -6,13 +6,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pvamvs.core.ply import write_ply
 from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps
 from pvamvs.fusion.mmp import MMPOptions, mmp_aggregate
-from pvamvs.fusion.ply import write_ply
-
-from .pipeline import SceneResult
-from .pyramid import base_image
-from .scene import Scene
+from pvamvs.pipeline.infer import SceneResult
+from pvamvs.runtime.pyramid import base_image
+from pvamvs.runtime.scene import Scene
 
 
 @dataclass

@@ -6,8 +6,8 @@ import os
 
 import numpy as np
 
-from .atomic import write_bytes_atomic
-from .errors import InputError
+from pvamvs.core.atomic import write_bytes_atomic
+from pvamvs.core.errors import InputError
 
 
 def read_pfm(path: str | os.PathLike) -> np.ndarray:

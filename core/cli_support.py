@@ -11,7 +11,7 @@ import os
 import sys
 from typing import Callable, Sequence
 
-from .errors import InputError
+from pvamvs.core.errors import InputError
 
 EXIT_BAD_INPUT = 2
 

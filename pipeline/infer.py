@@ -21,29 +21,32 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .atomic import write_bytes_atomic
-from .cam_writer import write_cam
-from .camera import Camera
-from .errors import InputError
-from .hypotheses import depth_hypotheses
-from .onnx_model import DepthModel
-from .mvsnet_format import read_cam_file
-from .pfm import read_pfm, write_pfm
-from .preview import preview_panel, write_preview
-from .progress import Progress
-from .pyramid import base_image, level_image, resize_to
-from .resume import MARKER, file_sha256, is_complete, is_pva_output, mark_complete, remove_partials, view_key
-from .scene import Scene
+from pvamvs.core.atomic import write_bytes_atomic
+from pvamvs.core.camera import Camera
+from pvamvs.core.errors import InputError
+from pvamvs.core.hypotheses import depth_hypotheses
+from pvamvs.core.mvsnet_files import read_cam_file, write_cam, write_pair_file
+from pvamvs.core.options import POSITIVE, POSITIVE_INT, Rule, check_options, option
+from pvamvs.core.pfm import read_pfm, write_pfm
+from pvamvs.core.progress import Progress
+from pvamvs.pipeline.preview import preview_panel, write_preview
+from pvamvs.pipeline.resume import MARKER, file_sha256, is_complete, is_pva_output, mark_complete, remove_partials, view_key
+from pvamvs.runtime.onnx_model import DepthModel
+from pvamvs.runtime.pyramid import base_image, level_image, resize_to
+from pvamvs.runtime.scene import Scene
 
 
 @dataclass
 class InferOptions:
-    levels: int = 3
-    depth_sampling: str | None = None  # None: the model's pva.depth_sampling
-    interval_scale: float = 1.0
-    max_size: int | None = None
-    overwrite: bool = False
-    previews: bool = True
+    levels: int = option(3, "pyramid levels, downsampling 2, aggregated by MMP", POSITIVE_INT)
+    depth_sampling: str | None = option(None, "hypothesis sampling (default: the model's)", choices=("linear", "inverse"))
+    interval_scale: float = option(1.0, "MVSNet interval scale: interval = file interval * S", POSITIVE)
+    max_size: int | None = option(None, "cap the longest image side (pixels) before the network", Rule(int, 32))
+    overwrite: bool = option(False, "replace outputs that already exist")
+    previews: bool = option(True, "write OUT/preview/*.png", cli=False)
+
+    def __post_init__(self) -> None:
+        check_options(self)
 
 
 @dataclass
@@ -62,6 +65,7 @@ class SceneResult:
     views: list[ViewRecord] = field(default_factory=list)
     skipped: dict[int, str] = field(default_factory=dict)
     resumed: list[int] = field(default_factory=list)  # views a previous identical run completed
+    warnings: list[str] = field(default_factory=list)
     # level -> ref -> (depth, confidence, camera at the map's resolution)
     maps: dict[int, dict[int, tuple[np.ndarray, np.ndarray, Camera]]] = field(default_factory=dict)
 
@@ -202,10 +206,12 @@ def infer_scene(
     refs = scene.reference_ids()
     plan = {ref: select_sources(scene.pairs[ref], num_src) for ref in refs}
     most = max((len(scene.pairs[r]) for r in refs), default=0)
+    if most == 0:
+        raise InputError(scene.root, "no view of the scene has a source view to match against")
+    warnings = []
     if most < num_src:
-        raise InputError(
-            model.path, f"the model takes N={model.views} views but no view of the scene has more than {most} sources"
-        )
+        # The released aggregation averages over sources, so a repeated source is a sound stand-in.
+        warnings.append(f"the model takes N={model.views} views but no view has more than {most} sources; sources are repeated to fill {num_src}")
     settings = {
         "levels": options.levels, "sampling": sampling, "interval_scale": options.interval_scale,
         "max_size": options.max_size, "previews": options.previews, "format": model.info.format,
@@ -213,8 +219,8 @@ def infer_scene(
     model_sha = file_sha256(model.path)
     keys = {ref: view_key(model_sha, settings, scene, [ref] + plan[ref][0]) for ref in refs if plan[ref][0]}
     done = prepare_output(out_dir, keys, options)
-    write_bytes_atomic(os.path.join(out_dir, "pair.txt"), format_pairs(scene).encode())
-    result = SceneResult(out_dir)
+    write_pair_file(os.path.join(out_dir, "pair.txt"), scored_pairs(scene))
+    result = SceneResult(out_dir, warnings=warnings)
     result.resumed = sorted(done)
     cache = ImageCache(scene, options.max_size)
     progress = progress or Progress(len(refs), enabled=False)
@@ -252,15 +258,10 @@ def infer_scene(
     return result
 
 
-def format_pairs(scene: Scene) -> str:
+def scored_pairs(scene: Scene) -> dict[int, list[tuple[int, float]]]:
+    """The scene's pair lists with their selection scores (0 where the scene's own pair file gave none)."""
     scores = scene.pair_scores or {}
-    lines = [str(len(scene.pairs))]
-    for ref in sorted(scene.pairs):
-        known = dict(scores.get(ref, []))
-        srcs = scene.pairs[ref]
-        lines.append(str(ref))
-        lines.append(" ".join([str(len(srcs))] + [f"{s} {known.get(s, 0.0):.6f}" for s in srcs]))
-    return "\n".join(lines) + "\n"
+    return {ref: [(s, dict(scores.get(ref, [])).get(s, 0.0)) for s in srcs] for ref, srcs in scene.pairs.items()}
 
 
 def write_summary(path: str, model: DepthModel, scene: Scene, result: SceneResult, extra: dict | None = None) -> dict:

@@ -1,6 +1,6 @@
 """``pva-fuse SCENE DEPTHS -o cloud.ply [thresholds]``: depth maps -> one coloured point cloud.
 
-SCENE is an MVSNet-layout folder (images/, cams/, pair.txt); DEPTHS holds
+SCENE is a scene folder in any layout pva-infer reads; DEPTHS holds
 ``depth_est/%08d.pfm`` and ``confidence/%08d.pfm`` (and ``levels/k/...`` for ``--mmp``).
 Each depth map's camera is its image's camera scaled by map size / image size.
 Bad input: one line ``pva-fuse: error: <path>: <problem>`` and exit status 2.
@@ -16,61 +16,72 @@ import time
 import cv2
 import numpy as np
 
-from ..runtime.atomic import atomic_path, write_bytes_atomic
-from ..runtime.cli_support import (
-    add_debug_flag,
-    available_cpus,
-    finite,
-    nonneg_int,
-    positive,
-    run_cli,
-)
-from ..runtime.errors import InputError
-from ..runtime.images import load_image
-from ..runtime.model_io import check_fusion_conf
-from ..runtime.mvsnet_format import read_mvsnet_scene
-from .depth_io import read_depth_folder, read_levels
-from .filter_fuse import FusionOptions, fuse_depth_maps, map_camera
-from .mmp import MMPOptions, mmp_aggregate
-from .ply import write_ply
+from pvamvs.cli.scene_args import add_scene_flags, load_scene_from_args
+from pvamvs.core.atomic import atomic_path, write_bytes_atomic
+from pvamvs.core.cli_support import add_debug_flag, available_cpus, run_cli
+from pvamvs.core.errors import InputError
+from pvamvs.core.images import load_image
+from pvamvs.core.mvsnet_files import read_pair_file
+from pvamvs.core.onnx_contract import check_fusion_conf
+from pvamvs.core.options import add_option_flags, options_from_args
+from pvamvs.core.ply import write_ply
+from pvamvs.fusion.depth_io import read_depth_folder, read_levels
+from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps, map_camera
+from pvamvs.fusion.mmp import MMPOptions, mmp_aggregate
+from pvamvs.pipeline.reconstruction import RUN_FUSION_FIELDS, RUN_MMP_FIELDS, ReconstructOptions
 
 PROG = "pva-fuse"
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description="Filter depth maps and fuse them into a coloured point cloud.")
-    p.add_argument("scene", help="MVSNet-layout scene folder (images/, cams/, pair.txt)")
-    p.add_argument("depths", help="folder with depth_est/ and confidence/ (and levels/k/ for --mmp)")
+    p.add_argument("inputs", nargs="+", metavar="[SCENE] DEPTHS", help="the scene folder (any layout pva-infer reads) and the folder with depth_est/ and confidence/; DEPTHS alone when it is a pva-infer output whose scene is still where the run found it")
+    add_scene_flags(p)
     p.add_argument("-o", "--output", required=True, help="output .ply (binary, x y z red green blue)")
-    p.add_argument("--conf", type=finite, default=None, help="photometric threshold: keep confidence > CONF (default: the calibrated value of the model named in DEPTHS/summary.json, else 0.9)")
-    p.add_argument("--min-views", type=nonneg_int, default=3, help="consistent sources needed (3)")
-    p.add_argument("--reproj", type=positive(float), default=1.0, help="reprojection error limit, map pixels (1)")
-    p.add_argument("--rel-depth", type=positive(float), default=0.01, help="relative depth difference limit (0.01)")
-    p.add_argument("--max-sources", type=positive(int), default=None, help="check only the first N pair.txt sources")
+    add_option_flags(p, ReconstructOptions, ["conf"], help={"conf": "photometric threshold: keep confidence > this (default: the calibrated value of the model named in DEPTHS/summary.json, else 0.9)"})
+    add_option_flags(p, FusionOptions, [*RUN_FUSION_FIELDS, "upsample", "voxel"])
+    add_option_flags(p, ReconstructOptions, ["threads"], help={"threads": "reference views fused at once, in threads (0: one per CPU)"})
     p.add_argument("--mmp", action="store_true", help="refine level 0 from DEPTHS/levels/k first (MMP)")
-    p.add_argument("--eps-low", type=finite, default=0.5, help="MMP: replace where confidence < EPS_LOW (0.5)")
-    p.add_argument("--eps-high", type=finite, default=0.9, help="MMP: ...by the coarser level where its confidence > EPS_HIGH (0.9)")
-    p.add_argument(
-        "--edge-rel",
-        type=positive(float),
-        default=0.05,
-        help="MMP: coarse neighbours differing in depth by more than this fraction straddle an edge (0.05)",
-    )
-    p.add_argument(
-        "--upsample",
-        type=positive(int),
-        default=1,
-        help="fuse maps upsampled by this factor (PVA-MVSNet: 2, with --reproj 0.5 --rel-depth 0.005)",
-    )
-    p.add_argument("--voxel", type=positive(float), default=None, help="down-sample the cloud to one point per voxel")
-    p.add_argument(
-        "--workers", type=nonneg_int, default=0, help="reference views fused at once, in threads (default 0: one per CPU)"
-    )
+    add_option_flags(p, MMPOptions, [*RUN_MMP_FIELDS, "edge_rel"])
     p.add_argument("--save-masks", metavar="DIR", help="write %%08d_{photo,geo,final}.png masks here")
     p.add_argument("--stats", metavar="JSON", help="write per-view statistics here")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary line")
     add_debug_flag(p)
     return p
+
+
+def read_run_summary(depths_dir: str) -> dict:
+    """DEPTHS/summary.json as pva-infer wrote it, or {} when there is none."""
+    path = os.path.join(depths_dir, "summary.json")
+    if not os.path.isfile(path):
+        return {}
+    try:
+        with open(path) as f:
+            summary = json.load(f)
+        if not isinstance(summary, dict):
+            raise ValueError
+        return summary
+    except (OSError, ValueError):
+        raise InputError(path, "unreadable summary.json; pass --conf and the scene folder to fuse without it") from None
+
+
+def scene_of(args: argparse.Namespace, summary: dict):
+    """The scene named on the command line, else the one the run in DEPTHS read."""
+    if len(args.inputs) > 2:
+        raise InputError(None, f"expected [SCENE] DEPTHS, got {len(args.inputs)} folders")
+    if len(args.inputs) == 2:
+        args.scene, args.depths = args.inputs
+    else:
+        args.depths = args.inputs[0]
+        scene = summary.get("scene") if isinstance(summary.get("scene"), dict) else {}
+        if not scene.get("root"):
+            raise InputError(args.depths, "no scene recorded (no pva-infer summary.json); give the scene folder first")
+        args.scene, args.format = scene["root"], args.format or scene.get("format")
+    scene = load_scene_from_args(args)
+    run_pairs = os.path.join(args.depths, "pair.txt")
+    if os.path.isfile(run_pairs):  # the sources the run itself used (view selection may have chosen them)
+        scene.pairs = read_pair_file(run_pairs)
+    return scene
 
 
 def _check_output(path: str) -> None:
@@ -88,23 +99,17 @@ def _write_mask(path: str, mask: np.ndarray) -> None:
     write_bytes_atomic(path, buf.tobytes())
 
 
-def model_threshold(depths_dir: str, default: float) -> float:
+def model_threshold(summary: dict, depths_dir: str, default: float) -> float:
     """The photometric threshold recorded for the model that made the maps
     (pva-infer's summary.json, ``model.fusion_conf``), else ``default``."""
-    path = os.path.join(depths_dir, "summary.json")
-    if not os.path.isfile(path):
-        return default
-    try:
-        with open(path) as f:
-            value = json.load(f).get("model", {}).get("fusion_conf")
-    except (OSError, ValueError, AttributeError):
-        raise InputError(path, "unreadable summary.json; pass --conf to fuse without it") from None
+    model = summary.get("model", {})
+    value = model.get("fusion_conf") if isinstance(model, dict) else None
     if value is None:
         return default
     try:
         return check_fusion_conf(value, "model.fusion_conf")
     except ValueError as e:
-        raise InputError(path, f"{e}; pass --conf") from None
+        raise InputError(os.path.join(depths_dir, "summary.json"), f"{e}; pass --conf") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -113,8 +118,9 @@ def run(args: argparse.Namespace) -> int:
     for extra in (args.stats,):
         if extra:
             _check_output(extra)
-    conf = model_threshold(args.depths, FusionOptions.conf) if args.conf is None else args.conf
-    scene = read_mvsnet_scene(args.scene)
+    summary = read_run_summary(args.inputs[-1]) if args.conf is None or len(args.inputs) == 1 else {}
+    scene = scene_of(args, summary)
+    conf = model_threshold(summary, args.depths, FusionOptions.conf) if args.conf is None else args.conf
     ids = sorted(scene.views)
     if args.mmp:
         levels = read_levels(args.depths, ids)
@@ -136,32 +142,16 @@ def run(args: argparse.Namespace) -> int:
         cameras[v] = map_camera(scene.views[v].camera, (w, h), depths[v].shape)
 
     if args.mmp:
-        mmp_opt = MMPOptions(
-            eps_low=args.eps_low,
-            eps_high=args.eps_high,
-            reproj=args.reproj,
-            rel_depth=args.rel_depth,
-            min_views=args.min_views,
-            max_sources=args.max_sources,
-            edge_rel=args.edge_rel,
-        )
+        mmp_opt = options_from_args(MMPOptions, args, [*RUN_MMP_FIELDS, "edge_rel"], **{k: getattr(args, k) for k in RUN_FUSION_FIELDS})
         depths, confs, mstats = mmp_aggregate(cameras, levels, scene.pairs, mmp_opt)
         for k in sorted({s.level for s in mstats}, reverse=True):
             cand = sum(s.candidates for s in mstats if s.level == k)
             rep = sum(s.replaced for s in mstats if s.level == k)
             say(f"MMP level {k + 1} -> {k}: replaced {rep} of {cand} low-confidence pixels")
 
-    opt = FusionOptions(
-        conf=conf,
-        min_views=args.min_views,
-        reproj=args.reproj,
-        rel_depth=args.rel_depth,
-        max_sources=args.max_sources,
-        upsample=args.upsample,
-        voxel=args.voxel,
-        geo_all_pixels=bool(args.save_masks),
-        keep_masks=bool(args.save_masks),
-        workers=args.workers or available_cpus(),
+    opt = options_from_args(
+        FusionOptions, args, [*RUN_FUSION_FIELDS, "upsample", "voxel"],
+        conf=conf, geo_all_pixels=bool(args.save_masks), keep_masks=bool(args.save_masks), workers=args.threads or available_cpus(),
     )
     points, colors, stats = fuse_depth_maps(
         cameras, depths, confs, lambda v: load_image(scene.views[v].image_path), scene.pairs, opt

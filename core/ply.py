@@ -14,8 +14,8 @@ import os
 
 import numpy as np
 
-from ..runtime.atomic import atomic_path
-from ..runtime.errors import InputError
+from pvamvs.core.atomic import atomic_path
+from pvamvs.core.errors import InputError
 
 
 def write_ply(

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .camera import Camera
+from pvamvs.core.camera import Camera
 
 
 def depth_hypotheses(

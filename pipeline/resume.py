@@ -14,8 +14,8 @@ import hashlib
 import json
 import os
 
-from .atomic import write_bytes_atomic
-from .scene import Scene
+from pvamvs.core.atomic import write_bytes_atomic
+from pvamvs.runtime.scene import Scene
 
 MARKER = ".pva"
 

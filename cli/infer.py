@@ -1,0 +1,98 @@
+"""``pva-infer --onnx MODEL.onnx SCENE [-o OUT]``: depth maps (and a fused cloud) for a scene."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from pvamvs.cli.scene_args import add_scene_flags, load_scene_from_args
+from pvamvs.core.cli_support import add_debug_flag, run_cli
+from pvamvs.core.errors import InputError
+from pvamvs.core.options import add_option_flags, options_from_args
+from pvamvs.fusion.filter_fuse import FusionOptions
+from pvamvs.fusion.mmp import MMPOptions
+from pvamvs.pipeline.infer import InferOptions
+from pvamvs.pipeline.reconstruction import RUN_FUSION_FIELDS, RUN_MMP_FIELDS, ReconstructOptions
+from pvamvs.runtime.providers import PROVIDERS
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pva-infer", description="Depth and confidence maps for every view of a calibrated scene (no PyTorch).")
+    p.add_argument("scene", help="scene folder: MVSNet (images/, cams/, pair.txt), COLMAP (sparse/ + images/) or Middlebury (*_par.txt)")
+    add_scene_flags(p)
+    p.add_argument("--onnx", help="model exported by pva-export (default: the bundled model)")
+    p.add_argument("-o", "--output", help="output folder (default: ./<scene name>-pva)")
+    add_option_flags(p, InferOptions, ["levels", "depth_sampling", "interval_scale", "max_size"])
+    p.add_argument("--no-preview", action="store_true", help="do not write OUT/preview/*.png")
+    p.add_argument("--provider", default="auto", choices=["auto", *PROVIDERS], help="onnxruntime execution provider")
+    add_option_flags(p, ReconstructOptions, ["threads"])
+    p.add_argument("--no-fusion", action="store_true", help="write depth maps only, no point cloud")
+    f = p.add_argument_group("fusion (OUT/fused.ply)")
+    add_option_flags(f, ReconstructOptions, ["conf"])
+    add_option_flags(f, FusionOptions, RUN_FUSION_FIELDS)
+    add_option_flags(f, MMPOptions, RUN_MMP_FIELDS)
+    add_option_flags(p, InferOptions, ["overwrite"])
+    add_debug_flag(p)
+    return p
+
+
+def options_of(args: argparse.Namespace) -> ReconstructOptions:
+    """The library options the flags stand for (ValueError on a bad combination)."""
+    return ReconstructOptions(
+        infer=options_from_args(InferOptions, args, previews=not args.no_preview),
+        fusion=options_from_args(FusionOptions, args, RUN_FUSION_FIELDS),
+        mmp=options_from_args(MMPOptions, args, RUN_MMP_FIELDS),
+        fuse=not args.no_fusion,
+        conf=args.conf,
+        threads=args.threads,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from pvamvs.core.progress import Progress
+    from pvamvs.pipeline.reconstruction import reconstruct
+    from pvamvs.runtime.bundled import bundled_model_path
+    from pvamvs.runtime.onnx_model import DepthModel
+
+    try:
+        options = options_of(args)
+    except ValueError as e:
+        raise InputError(None, str(e)) from None
+    scene = load_scene_from_args(args)
+    model = DepthModel(args.onnx or bundled_model_path(), provider=args.provider, threads=args.threads)
+    say(f"model {model.path}: {model.info.arch}, N={model.views}, D={','.join(map(str, model.info.depths))}; provider {model.provider}")
+    say(f"scene {args.scene}: {scene.format}, {len(scene.views)} views; " + "; ".join(scene.notes))
+    out = args.output or os.path.basename(os.path.normpath(args.scene)) + "-pva"
+    rec = reconstruct(model, scene, out, options, Progress(len(scene.reference_ids())))
+    result, fused = rec.result, rec.fused
+    for w in result.warnings:
+        say(f"warning: {w}")
+    secs = [v.seconds for v in result.views]
+    per = sum(secs) / len(secs) if secs else 0.0
+    say(
+        f"{len(result.views)} views in {rec.seconds:.1f} s ({per:.2f} s/view), "
+        f"{len(result.resumed)} resumed from an earlier run, {len(result.skipped)} skipped; "
+        f"wrote {out}/depth_est, confidence, cams, preview, summary.json"
+    )
+    if fused is not None:
+        mmp = f", MMP replaced {fused.mmp_replaced} pixels" if fused.mmp_replaced is not None else ""
+        dropped = f", dropped {fused.nonfinite_dropped} non-finite depths" if fused.nonfinite_dropped else ""
+        say(f"fused {fused.points} points into {fused.path} (confidence > {rec.fusion_options.conf:g}){mmp}{dropped}")
+    for v in result.views:
+        if v.note:
+            say(f"view {v.ref}: {v.note}")
+    for ref, why in result.skipped.items():
+        say(f"view {ref} skipped: {why}")
+    return 0
+
+
+def say(text: str) -> None:
+    print(f"pva-infer: {text}", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    return run_cli("pva-infer", build_parser(), run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

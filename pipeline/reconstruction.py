@@ -1,0 +1,130 @@
+"""The one library path: scene in, depth maps and the fused cloud out.
+
+``pva-infer`` and ``pva-demo`` call :func:`reconstruct`; an application embedding
+the runtime calls the same function, so the same inputs and defaults give the same
+files and the same cloud.
+
+>>> from pvamvs.runtime import DepthModel, load_scene
+>>> from pvamvs.pipeline import ReconstructOptions, reconstruct
+>>> model = DepthModel("model.onnx")                       # load once
+>>> result = model.infer(images, cameras, depth_values)    # one reference view, arrays in and out
+>>> scene = load_scene("scene/", bbox=(x0, y0, z0, x1, y1, z1))
+>>> run = reconstruct(model, scene, "out/")                # every view, then OUT/fused.ply
+>>> run.points.shape, run.maps[0][ref][0].shape            # (M, 3), depth of view ``ref``
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pvamvs.core.cli_support import available_cpus
+from pvamvs.core.options import FINITE, NONNEG_INT, check_options, option
+from pvamvs.core.progress import Progress
+from pvamvs.fusion.filter_fuse import FusionOptions
+from pvamvs.fusion.mmp import MMPOptions
+from pvamvs.pipeline.fuse import FuseReport, fuse_result
+from pvamvs.pipeline.infer import InferOptions, SceneResult, infer_scene, write_summary
+from pvamvs.runtime.onnx_model import DepthModel
+from pvamvs.runtime.scene import Scene
+from pvamvs.runtime.scene_loader import load_scene
+
+# The fusion flags a whole run offers; the rest of FusionOptions is pva-fuse's.
+RUN_FUSION_FIELDS = ("min_views", "reproj", "rel_depth", "max_sources")
+RUN_MMP_FIELDS = ("eps_low", "eps_high")
+
+
+@dataclass
+class ReconstructOptions:
+    """Everything a whole run takes, with the defaults ``pva-infer`` shows.
+
+    ``conf`` None: the model's calibrated threshold (``pva.fusion_conf``), else
+    ``FusionOptions.conf``. ``threads`` 0: one per CPU, for the network and fusion.
+    ``fusion.conf`` and ``fusion.workers`` are replaced by those two.
+    """
+
+    infer: InferOptions = field(default_factory=InferOptions)
+    fusion: FusionOptions = field(default_factory=FusionOptions)
+    mmp: MMPOptions = field(default_factory=MMPOptions)
+    fuse: bool = True
+    conf: float | None = option(None, "photometric threshold: keep confidence > this (default: the model's calibrated value, else 0.9)", FINITE)
+    threads: int = option(0, "network and fusion threads (0: one per CPU)", NONNEG_INT)
+
+    def __post_init__(self) -> None:
+        check_options(self)
+
+    def resolved(self, model: DepthModel) -> tuple[FusionOptions, MMPOptions]:
+        """The fusion and MMP options this run uses with ``model``: its threshold,
+        the thread count, and MMP's geometric checks equal to fusion's."""
+        fusion = dataclasses.replace(
+            self.fusion,
+            conf=model.info.photometric_threshold(self.conf, FusionOptions.conf),
+            workers=self.threads or available_cpus(),
+        )
+        shared = {k: getattr(fusion, k) for k in RUN_FUSION_FIELDS}
+        return fusion, dataclasses.replace(self.mmp, **shared)
+
+
+@dataclass
+class Reconstruction:
+    """Depth maps per level and view (``maps[level][view] = (depth, confidence,
+    camera)``) and, unless fusion was off, the fused cloud."""
+
+    result: SceneResult
+    fused: FuseReport | None = None
+    fusion_options: FusionOptions | None = None
+    summary: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+    @property
+    def maps(self):
+        return self.result.maps
+
+    @property
+    def points(self) -> np.ndarray | None:
+        return None if self.fused is None else self.fused.xyz
+
+    @property
+    def colors(self) -> np.ndarray | None:
+        return None if self.fused is None else self.fused.rgb
+
+    @property
+    def fusion_stats(self) -> list:
+        return [] if self.fused is None else self.fused.views
+
+
+def reconstruct(
+    model: DepthModel | str,
+    scene: Scene | str,
+    out_dir: str | os.PathLike,
+    options: ReconstructOptions | None = None,
+    progress: Progress | None = None,
+) -> Reconstruction:
+    """Every reference view at every level, ``OUT/fused.ply`` (unless
+    ``options.fuse`` is off) and ``OUT/summary.json``; the arrays are returned."""
+    t0 = time.perf_counter()
+    options = options or ReconstructOptions()
+    if isinstance(model, (str, os.PathLike)):
+        model = DepthModel(model, threads=options.threads)
+    if isinstance(scene, (str, os.PathLike)):
+        scene = load_scene(scene)
+    out_dir = os.fspath(out_dir)
+    result = infer_scene(model, scene, out_dir, options.infer, progress)
+    rec = Reconstruction(result)
+    extra = {}
+    if options.fuse:
+        fusion, mmp = options.resolved(model)
+        t1 = time.perf_counter()
+        rec.fused = fuse_result(result, scene, os.path.join(out_dir, "fused.ply"), fusion, mmp, options.infer.max_size)
+        rec.fusion_options = fusion
+        extra["fusion"] = {
+            "points": rec.fused.points, "path": rec.fused.path, "seconds": time.perf_counter() - t1,
+            "mmp_replaced_pixels": rec.fused.mmp_replaced, "nonfinite_depths_dropped": rec.fused.nonfinite_dropped,
+            "options": dataclasses.asdict(fusion), "views": rec.fused.views,
+        }
+    rec.summary = write_summary(os.path.join(out_dir, "summary.json"), model, scene, result, extra)
+    rec.seconds = time.perf_counter() - t0
+    return rec
