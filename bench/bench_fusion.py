@@ -1,10 +1,10 @@
 """Fusion speed and memory: ``fusion.fuse_depth_maps`` against the straightforward
-per-view implementation of the same rule (``fusion.naive``), on the same inputs.
+per-view implementation of the same rule (``tests/naive_fusion.py``), on the same inputs.
 
     nice python bench/bench_fusion.py            # DTU scale: 49 views, 400x296, 10 sources
     nice python bench/bench_fusion.py --quick    # smoke run, a few seconds
 
-Inputs are synthetic but consistent: the analytic scene of ``fusion.testscene``
+Inputs are synthetic but consistent: the analytic scene of ``tests/fusion_scenes.py``
 ray-traced into every view, with 0.2% depth noise and 3% outlier pixels. The
 confidences are drawn so that a chosen fraction of pixels passes ``conf > 0.9``
 (preferring the object, as real networks do), because that fraction decides the
@@ -34,8 +34,10 @@ import time
 import numpy as np
 
 from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps
-from pvamvs.fusion.naive import naive_fuse
-from pvamvs.fusion.testscene import make_scene, perturb
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+from fusion_scenes import make_scene, perturb  # noqa: E402  (test fixtures, not installed)
+from naive_fusion import naive_fuse  # noqa: E402
 
 IMPLS = {
     "naive": "straightforward (per view, per source, all pixels)",

@@ -9,6 +9,51 @@ import numpy as np
 from pvamvs.core.errors import InputError
 
 
+def image_size(path: str | os.PathLike) -> tuple[int, int]:
+    """(width, height) from a PNG or JPEG header without decoding the pixels;
+    other formats are decoded."""
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)
+            size = _png_size(head) or _jpeg_size(f, head)
+    except OSError as e:
+        raise InputError(path, f"cannot read image ({e.strerror})") from None
+    if size is None:
+        h, w = load_image(path).shape[:2]
+        return w, h
+    return size
+
+
+def _png_size(head: bytes) -> tuple[int, int] | None:
+    if head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return None
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def _jpeg_size(f, head: bytes) -> tuple[int, int] | None:
+    """Width and height of the first start-of-frame segment (SOF0-15 but DHT, JPG, DAC)."""
+    if head[:2] != b"\xff\xd8":
+        return None
+    f.seek(2)
+    while True:
+        marker = f.read(2)
+        if len(marker) < 2 or marker[0] != 0xFF:
+            return None
+        kind = marker[1]
+        if kind in (0xD8, 0x01) or 0xD0 <= kind <= 0xD7:
+            continue
+        length = int.from_bytes(f.read(2), "big")
+        if 0xC0 <= kind <= 0xCF and kind not in (0xC4, 0xC8, 0xCC):
+            seg = f.read(5)
+            if len(seg) < 5:
+                return None
+            return int.from_bytes(seg[3:5], "big"), int.from_bytes(seg[1:3], "big")
+        if length < 2:
+            return None
+        f.seek(length - 2, os.SEEK_CUR)
+
+
 def load_image(path: str | os.PathLike) -> np.ndarray:
     """[H,W,3] float32 RGB in [0,1] (uint8 / 255, uint16 / 65535)."""
     path = os.fspath(path)

@@ -14,9 +14,10 @@ Python API (what ``pva-infer`` calls after the network)::
 Modules, one job each: ``geometry`` (reprojection and the consistency check),
 ``filter_fuse`` (the filtering/fusion rule), ``mmp`` (pyramid aggregation),
 ``colors`` (point colours), ``resample`` / ``voxel`` (map and cloud resampling),
-``ply`` (PLY I/O), ``depth_io`` (reading a DEPTHS folder), ``cli`` (``pva-fuse``),
-``naive`` (the straightforward implementation the tests and bench compare with),
-``testscene`` (analytic scenes for tests and bench).
+``depth_io`` (reading a DEPTHS folder). PLY I/O is :mod:`pvamvs.core.ply`,
+``pva-fuse`` is :mod:`pvamvs.cli.fuse`. The straightforward implementation the
+tests and bench compare with is ``tests/naive_fusion.py``, their analytic
+scenes ``tests/fusion_scenes.py``.
 """
 from pvamvs.core.ply import read_ply, write_ply
 from pvamvs.fusion.filter_fuse import FusionOptions, ViewStats, fuse_depth_maps, map_camera

@@ -98,7 +98,7 @@ class ViewStats:
 def map_camera(image_camera: Camera, image_size: tuple[int, int], map_shape: tuple[int, int]) -> Camera:
     """The camera of a depth map of ``map_shape`` (h, w) made from an image of
     ``image_size`` (w, h): K's rows scaled by map_w / img_w and map_h / img_h."""
-    return image_camera.scaled(map_shape[1] / image_size[0], map_shape[0] / image_size[1])
+    return image_camera.scaled(map_shape[1] / image_size[0], map_shape[0] / image_size[1]).with_size((map_shape[1], map_shape[0]))
 
 
 def _image_for(images: ImageSource, view: int) -> np.ndarray | None:

@@ -29,7 +29,7 @@ the last bits; the values rounded to float32 (the sampling coordinates, x', y', 
 are the reference's except when a float64 value lies within those last bits of a
 float32 rounding boundary, which did not happen on the golden temple cloud (18,744
 points, identical to the last bit) nor on the tests' and the bench's clouds
-(identical to ``fusion.naive``). Given those float32 values, the two tests decide
+(identical to ``tests/naive_fusion.py``). Given those float32 values, the two tests decide
 exactly as the reference's: the reprojection error is computed in float32 and
 trusted only outside 1e-5 of the threshold (the reference's float64 test is redone
 inside), and ``|d' - d| < T`` uses the float32 ``T`` with ``fl32(a / d) < tol``
@@ -333,9 +333,12 @@ def _check_sources(fwd, back, maps, r, x64, y64, x32, y32, d32, thr, reproj, ban
     counts += cnt
     if sums is not None:
         # In source order, in float32, as the reference sums.
+        # As 1 x m rows: OpenCV 5 reads a 1-D array of up to 512 values as one
+        # pixel with that many channels, which a mask cannot have.
         mask = ok.view(np.uint8)
+        row = sums.reshape(1, -1)
         for s in range(len(maps)):
-            cv2.add(sums, dp[s], dst=sums, mask=mask[s])
+            cv2.add(row, dp[s].reshape(1, -1), dst=row, mask=mask[s].reshape(1, -1))
 
 
 def backproject(camera: Camera, x: np.ndarray, y: np.ndarray, depth: np.ndarray) -> np.ndarray:

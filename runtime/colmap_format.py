@@ -280,7 +280,7 @@ def read_colmap_scene(root: str | os.PathLike, image_dir: str | None = None) -> 
             raise InputError(path, f"missing image {im['name']!r} of the COLMAP model")
         point_ids = np.array([index[p] for p in im["point3D_ids"] if p in index], dtype=np.int64)
         views[vid] = View(
-            vid, path, Camera(K, E), name=os.path.splitext(os.path.basename(im["name"]))[0],
-            distortion=dist, point_ids=point_ids, calib_size=(w, h),
+            vid, path, Camera(K, E, size=(w, h)), name=os.path.splitext(os.path.basename(im["name"]))[0],
+            distortion=dist, point_ids=point_ids,
         )
     return Scene(root=root, views=views, pairs={}, format="colmap", points=xyz)

@@ -14,6 +14,7 @@ import numpy as np
 
 from pvamvs.core.camera import Camera
 from pvamvs.core.errors import InputError
+from pvamvs.core.images import image_size
 from pvamvs.runtime.scene import Scene, View
 
 
@@ -66,5 +67,5 @@ def read_middlebury_scene(root: str | os.PathLike) -> Scene:
         img = os.path.join(root, name)
         if not os.path.isfile(img):
             raise InputError(img, f"missing image named in {os.path.basename(par)}")
-        views[vid] = View(vid, img, cam, name=os.path.splitext(name)[0])
+        views[vid] = View(vid, img, cam.with_size(image_size(img)), name=os.path.splitext(name)[0])
     return Scene(root=root, views=views, pairs={}, format="middlebury")

@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 
 from pvamvs.core.errors import InputError
+from pvamvs.core.images import image_size
 from pvamvs.core.mvsnet_files import find_image, read_cam_file, read_pair_file
 from pvamvs.runtime.scene import Scene, View
 
@@ -38,5 +39,5 @@ def read_mvsnet_scene(root: str | os.PathLike) -> Scene:
         img = find_image(img_dir, vid)
         if img is None:
             raise InputError(os.path.join(img_dir, f"{vid:08d}.*"), f"missing image for view {vid} named in pair.txt")
-        views[vid] = View(vid, img, read_cam_file(cam_path))
+        views[vid] = View(vid, img, read_cam_file(cam_path).with_size(image_size(img)))
     return Scene(root=root, views=views, pairs=pairs, format="mvsnet")

@@ -23,9 +23,11 @@ def base_image(view: View, max_size: int | None = None) -> tuple[np.ndarray, Cam
     img = load_image(view.image_path)
     cam = view.camera
     h, w = img.shape[:2]
-    if view.calib_size is not None and view.calib_size != (w, h):
-        cw, ch = view.calib_size
+    if cam.size is not None and cam.size != (w, h):
+        cw, ch = cam.size
         cam = cam.scaled(w / cw, h / ch)
+    elif cam.size is None:
+        cam = cam.with_size((w, h))
     if view.distortion is not None:
         # Keep K: the undistorted image is the pinhole image of the same camera.
         img = cv2.undistort(img, cam.K, np.asarray(view.distortion, dtype=np.float64))

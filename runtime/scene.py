@@ -20,15 +20,15 @@ class View:
     name: str = ""
     distortion: np.ndarray | None = None
     point_ids: np.ndarray | None = None
-    calib_size: tuple[int, int] | None = None  # (w, h) the calibration refers to, if known
 
 
 @dataclass
 class Scene:
     """``views`` by id; ``pairs[ref]`` lists source ids, best first (empty
     until view selection when the format has no pair file); ``points`` [M,3]
-    world points of a sparse model, if any. ``calib_size``: when the image
-    on disk has another size, K is scaled to it."""
+    world points of a sparse model, if any. A view's ``camera.size`` is the
+    image size its K refers to; an image on disk of another size gets K scaled
+    to it when it is loaded (:mod:`pvamvs.runtime.pyramid`)."""
 
     root: str
     views: dict[int, View]

@@ -11,28 +11,29 @@ from __future__ import annotations
 
 import numpy as np
 
-from pvamvs.runtime.scene import Scene
+from pvamvs.core.camera import Camera
+from pvamvs.core.images import image_size
+from pvamvs.core.view_score import mvsnet_angle_score
+from pvamvs.runtime.scene import Scene, View
 
-THETA0, SIGMA_LOW, SIGMA_HIGH = 5.0, 1.0, 10.0
 
-
-def mvsnet_angle_score(theta_deg: np.ndarray) -> np.ndarray:
-    sigma = np.where(theta_deg <= THETA0, SIGMA_LOW, SIGMA_HIGH)
-    return np.exp(-((theta_deg - THETA0) ** 2) / (2 * sigma**2))
+def sized_camera(view: View) -> Camera:
+    """The view's camera, with its image size read from the file's header where
+    the scene did not give one."""
+    return view.camera if view.camera.size is not None else view.camera.with_size(image_size(view.image_path))
 
 
 def _pseudo_points(scene: Scene, grid: int = 12) -> np.ndarray:
     pts = []
     for view in scene.views.values():
-        cam = view.camera
+        cam = sized_camera(view)
         if cam.depth_min is None:
             continue
         dmax = cam.depth_max if cam.depth_max is not None else cam.depth_min + (cam.depth_num or 192) * (cam.depth_interval or 0)
         d = 0.5 * (cam.depth_min + dmax)
-        w, h = 2 * cam.K[0, 2], 2 * cam.K[1, 2]
+        w, h = cam.size
         u, v = np.meshgrid(np.linspace(0.05, 0.95, grid) * w, np.linspace(0.05, 0.95, grid) * h)
-        rays = np.linalg.solve(cam.K, np.stack([u.ravel(), v.ravel(), np.ones(u.size)]))
-        pts.append(((rays * d).T - cam.t) @ cam.R)
+        pts.append(cam.unproject(np.stack([u.ravel(), v.ravel()], axis=1), np.full(u.size, d)))
     return np.concatenate(pts) if pts else np.zeros((0, 3))
 
 
@@ -40,13 +41,9 @@ def _visibility(scene: Scene, points: np.ndarray, ids: list[int]) -> np.ndarray:
     """[V, M] bool: point m in front of view v and inside its image."""
     vis = np.zeros((len(ids), len(points)), bool)
     for a, vid in enumerate(ids):
-        cam = scene.views[vid].camera
-        pc = points @ cam.R.T + cam.t
-        z = pc[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uv = (pc @ cam.K.T)[:, :2] / z[:, None]
-        w, h = 2 * cam.K[0, 2], 2 * cam.K[1, 2]
-        vis[a] = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        cam = sized_camera(scene.views[vid])
+        uv, z = cam.project(points)
+        vis[a] = (z > 0) & cam.inside(uv)
     return vis
 
 

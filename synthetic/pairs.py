@@ -2,8 +2,7 @@
 
 MVSNet scores a pair of views by ``sum_p G(theta_ij(p))`` over the sparse
 points p seen by both, with ``theta`` the angle between the two viewing rays
-at p and a piecewise Gaussian ``G`` peaked at ``THETA0`` = 5 degrees
-(``SIGMA1`` = 1 below it, ``SIGMA2`` = 10 above). Here the points are a
+at p and a piecewise Gaussian ``G`` (:mod:`pvamvs.core.view_score`). Here the points are a
 regular sample of each view's depth map; a point counts for view j when it
 projects inside j's image and agrees (within ``rel_tol``) with j's depth
 there, i.e. when j actually sees it.
@@ -13,13 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from pvamvs.core.camera import Camera
-
-THETA0, SIGMA1, SIGMA2 = 5.0, 1.0, 10.0
-
-
-def angle_weight(theta_deg: np.ndarray) -> np.ndarray:
-    sigma = np.where(theta_deg <= THETA0, SIGMA1, SIGMA2)
-    return np.exp(-((theta_deg - THETA0) ** 2) / (2 * sigma * sigma))
+from pvamvs.core.view_score import mvsnet_angle_score
 
 
 def sample_points(cam: Camera, depth: np.ndarray, step: int) -> np.ndarray:
@@ -27,20 +20,14 @@ def sample_points(cam: Camera, depth: np.ndarray, step: int) -> np.ndarray:
     ys, xs = np.mgrid[0 : depth.shape[0] : step, 0 : depth.shape[1] : step]
     d = depth[ys, xs].astype(np.float64).ravel()
     keep = d > 0
-    pix = np.stack([xs.ravel()[keep], ys.ravel()[keep], np.ones(int(keep.sum()))], axis=1) * d[keep, None]
-    cam_pts = pix @ np.linalg.inv(cam.K).T
-    return (cam_pts - cam.t) @ cam.R  # R^T (X_cam - t)
+    return cam.unproject(np.stack([xs.ravel()[keep], ys.ravel()[keep]], axis=1), d[keep])
 
 
 def visible_in(cam: Camera, depth: np.ndarray, points: np.ndarray, rel_tol: float = 0.01) -> np.ndarray:
     """bool [M]: the points lie in ``cam``'s image and are not occluded there."""
-    xc = points @ cam.R.T + cam.t
-    z = xc[:, 2]
+    uv, z = cam.project(points)
     front = z > 1e-9
-    uvw = xc @ cam.K.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.rint(uvw[:, 0] / uvw[:, 2])
-        v = np.rint(uvw[:, 1] / uvw[:, 2])
+    u, v = np.rint(uv[:, 0]), np.rint(uv[:, 1])
     h, w = depth.shape
     inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
     vis = np.zeros(points.shape[0], bool)
@@ -70,7 +57,7 @@ def view_scores(cameras: list[Camera], depths: list[np.ndarray], step: int = 8) 
             rj = centers[j] - pts[vis]
             rj /= np.linalg.norm(rj, axis=1, keepdims=True)
             cos = np.clip(np.einsum("ij,ij->i", ri[vis], rj), -1.0, 1.0)
-            scores[i, j] += angle_weight(np.degrees(np.arccos(cos))).sum()
+            scores[i, j] += mvsnet_angle_score(np.degrees(np.arccos(cos))).sum()
     return scores + scores.T
 
 

@@ -70,7 +70,7 @@ def arc_rig(rng: np.random.Generator, n_views: int, size: tuple[int, int]) -> Ri
         dist = rng.uniform(2.8, 3.6) * radius
         center = target + dist * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         aim = target + rng.normal(0, 0.05 * radius, 3)
-        cams.append(Camera(K, look_at(center, aim, rng.normal(0, np.radians(2.0)))))
+        cams.append(Camera(K, look_at(center, aim, rng.normal(0, np.radians(2.0))), size=size))
     return Rig(cams, np.array([0.0, 0.0, 0.0]), radius, "arc")
 
 
@@ -96,7 +96,7 @@ def walk_rig(rng: np.random.Generator, n_views: int, size: tuple[int, int]) -> R
     cams = []
     for c, yaw in zip(centers, yaws):
         fwd = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), -np.sin(pitch)])
-        cams.append(Camera(K, look_at(c, c + fwd, rng.normal(0, np.radians(1.5)))))
+        cams.append(Camera(K, look_at(c, c + fwd, rng.normal(0, np.radians(1.5))), size=size))
     yaw = yaws[mid]
     ahead = centers[mid] + look_dist * np.array([np.cos(yaw), np.sin(yaw), 0.0])
     ahead[2] = 0.0

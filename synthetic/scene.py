@@ -52,7 +52,7 @@ def depth_range(depths: list[np.ndarray], margin: float) -> tuple[float, float]:
 
 
 def with_range(cam: Camera, dmin: float, dmax: float, depth_num: int) -> Camera:
-    return Camera(cam.K, cam.extrinsic, dmin, (dmax - dmin) / depth_num, depth_num, dmax)
+    return Camera(cam.K, cam.extrinsic, dmin, (dmax - dmin) / depth_num, depth_num, dmax, cam.size)
 
 
 def render_scene(

@@ -1,31 +1,32 @@
-"""Shared fixtures. Tests that need ../shared skip with the reason when it is absent."""
+"""Fixtures and markers. Tests that need ../shared skip with the reason when it is absent.
+
+Markers are given by what a test module uses, so a torch-free install can run
+``pytest -m "not torch"``: ``torch`` (imports torch or the torch packages, or runs
+pva-export / pva-train), ``shared`` (reads ../shared), ``slow`` (builds a virtual
+environment or runs long training).
+"""
 from __future__ import annotations
 
-import os
-import subprocess
+import re
 import sys
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("PVA_SHARED", REPO.parent / "shared"))
+TORCH_USE = re.compile(r"^\s*(import torch|from torch|from pvamvs\.(models|export))\b|pva-export|pva-train|importorskip\(\"torch\"", re.M)
+SLOW_USE = re.compile(r"venv\.EnvBuilder|python -m build|steps_per_epoch=30")
 
 
-def shared_path(*parts: str) -> Path:
-    """A file under ../shared, or skip the test saying which one is missing."""
-    p = SHARED.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"needs {p} (the project's shared data, absent on a fresh clone)")
-    return p
-
-
-def run_cmd(*args: str, check: bool = True, **kw) -> subprocess.CompletedProcess:
-    """Run a console script of this package as a user would."""
-    proc = subprocess.run([*args], capture_output=True, text=True, **kw)
-    if check and proc.returncode != 0:
-        raise AssertionError(f"{' '.join(args)} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
-    return proc
+def pytest_collection_modifyitems(config, items):
+    seen: dict[str, tuple[bool, bool, bool]] = {}
+    for item in items:
+        path = str(item.path)
+        if path not in seen:
+            src = item.path.read_text()
+            seen[path] = (bool(TORCH_USE.search(src)), "shared_path(" in src or "SHARED" in src, bool(SLOW_USE.search(src)))
+        torch, shared, slow = seen[path]
+        for name, on in (("torch", torch), ("shared", shared), ("slow", slow)):
+            if on:
+                item.add_marker(name)
 
 
 @pytest.fixture(scope="session")

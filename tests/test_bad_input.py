@@ -5,10 +5,11 @@ import cv2
 import numpy as np
 import onnx
 import pytest
-import torch
-from conftest import run_cmd
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
 from onnx import TensorProto, helper
 from scene_factory import write_scene
+from support import run_cmd
 
 from pvamvs.core.pfm import read_pfm, write_pfm
 from pvamvs.models import ModelConfig, build_model

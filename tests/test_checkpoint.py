@@ -2,7 +2,8 @@
 import os
 
 import pytest
-import torch
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
 
 from pvamvs.core.errors import InputError
 from pvamvs.models import ModelConfig, build_model

@@ -9,6 +9,9 @@ import pytest
 
 from pvamvs.core.errors import InputError
 from pvamvs.core.hypotheses import depth_hypotheses
+
+pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
+
 from pvamvs.models.datasets import Augment, BlendedMVSDataset, DTUDataset, SyntheticDataset
 from pvamvs.synthetic import generate_dtu_layout, generate_scene
 

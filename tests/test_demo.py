@@ -2,8 +2,9 @@
 import json
 
 import pytest
-import torch
-from conftest import run_cmd
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
+from support import run_cmd
 
 from pvamvs.core.errors import InputError
 from pvamvs.models import ModelConfig, build_model

@@ -4,8 +4,9 @@ import numpy as np
 import onnx
 import onnxruntime as ort
 import pytest
-import torch
-from conftest import run_cmd
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
+from support import run_cmd
 
 from pvamvs.core.onnx_contract import INPUTS, ModelInfo
 from pvamvs.export.onnx_export import example_inputs

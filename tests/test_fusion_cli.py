@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -9,7 +10,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import run_cmd
+from fusion_scenes import SyntheticScene, make_scene, perturb
+from support import run_cmd
 
 from pvamvs.cli.fuse import main
 from pvamvs.core.mvsnet_files import format_cam
@@ -17,7 +19,6 @@ from pvamvs.core.pfm import write_pfm
 from pvamvs.core.ply import read_ply
 from pvamvs.fusion.depth_io import read_depth_folder
 from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps
-from pvamvs.fusion.testscene import SyntheticScene, make_scene, perturb
 
 MAP = (40, 30)  # depth maps; images are 4x larger
 
@@ -174,7 +175,7 @@ def test_cli_as_a_command(tmp_path):
 def test_fusion_never_imports_torch():
     code = (
         "import sys; import pvamvs.cli.fuse, pvamvs.fusion.mmp, pvamvs.fusion.filter_fuse, "
-        "pvamvs.fusion.naive, pvamvs.fusion.testscene; print('torch' in sys.modules)"
+        "naive_fusion, fusion_scenes; print('torch' in sys.modules)"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=os.path.dirname(__file__)).stdout
     assert out.strip() == "False"

@@ -6,7 +6,7 @@ import json
 
 import cv2
 import numpy as np
-from conftest import shared_path
+from support import shared_path
 
 from pvamvs.cli.fuse import main
 from pvamvs.core.ply import read_ply

@@ -1,4 +1,4 @@
-"""The filtering + fusion rule on analytic scenes (fusion.testscene): the vectorised
+"""The filtering + fusion rule on analytic scenes (tests/fusion_scenes.py): the vectorised
 implementation against the straightforward one, the geometric test's thresholds,
 non-finite depths, options, colours."""
 from __future__ import annotations
@@ -6,14 +6,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from fusion_scenes import make_scene, perturb
+from naive_fusion import naive_fuse
 
 from pvamvs.core.camera import Camera
 from pvamvs.fusion import geometry
 from pvamvs.fusion.colors import sample_colors
 from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps, map_camera
 from pvamvs.fusion.geometry import backproject, check_consistency, prepare_depth
-from pvamvs.fusion.naive import naive_fuse
-from pvamvs.fusion.testscene import make_scene, perturb
 from pvamvs.fusion.voxel import voxel_downsample
 
 
@@ -224,7 +224,7 @@ def test_options_are_validated():
 
 
 def _reference_check(cam, xs, ys, d, sources, reproj, rel_depth):
-    """MVSNet_pytorch's reprojection (fusion.naive's) on a pixel list: counts and sums."""
+    """MVSNet_pytorch's reprojection (tests/naive_fusion.py) on a pixel list: counts and sums."""
     K_r, E_r = cam.K.astype(np.float32), cam.extrinsic.astype(np.float32)
     xs, ys, d = np.asarray(xs, np.float64), np.asarray(ys, np.float64), np.asarray(d, np.float32)
     counts = np.zeros(len(xs), np.int32)

@@ -3,7 +3,7 @@
 Skips when ../shared (the golden outputs of PVA-MVSNet and MVSNet_pytorch) is absent.
 """
 import numpy as np
-from conftest import run_cmd, shared_path
+from support import run_cmd, shared_path
 
 from pvamvs.core.pfm import read_pfm
 

@@ -1,5 +1,7 @@
 import numpy as np
-import torch
+import pytest
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
 import torch.nn.functional as F
 
 from pvamvs.models.heads import photometric_confidence, soft_argmin

@@ -3,9 +3,10 @@ import json
 
 import numpy as np
 import pytest
-import torch
-from conftest import run_cmd
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
 from scene_factory import write_scene
+from support import run_cmd
 
 from pvamvs.core.images import load_image
 from pvamvs.core.pfm import read_pfm
@@ -120,13 +121,14 @@ def test_default_run_fuses_a_cloud_trimesh_opens(exported, tmp_path):
 
 def test_python_api_matches_the_cli(exported, tmp_path):
     from pvamvs.fusion.filter_fuse import FusionOptions
-    from pvamvs.runtime import DepthModel, InferOptions, load_scene, reconstruct
+    from pvamvs.pipeline import ReconstructOptions, reconstruct
+    from pvamvs.runtime import DepthModel, load_scene
 
     _, onnx_path = exported
     scene_dir = write_scene(tmp_path / "scene")
     run_cmd("pva-infer", "--onnx", str(onnx_path), str(scene_dir), "-o", str(tmp_path / "cli"), "--conf", "0.3", "--min-views", "1")
     model = DepthModel(onnx_path, provider="cpu")
-    rec = reconstruct(model, load_scene(scene_dir), tmp_path / "api", InferOptions(), fusion_options=FusionOptions(conf=0.3, min_views=1))
+    rec = reconstruct(model, load_scene(scene_dir), tmp_path / "api", ReconstructOptions(fusion=FusionOptions(min_views=1), conf=0.3))
     depth, conf, cam = rec.maps[0][2]
     assert np.array_equal(depth, read_pfm(tmp_path / "cli" / "depth_est" / "00000002.pfm"))
     assert cam.K[0, 2] == pytest.approx(scene_cx(scene_dir) / 4)

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fusion_scenes import SyntheticScene, make_scene
 from scipy.spatial import cKDTree
 
 from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps
 from pvamvs.fusion.geometry import backproject
 from pvamvs.fusion.mmp import MMPOptions, mmp_aggregate
-from pvamvs.fusion.testscene import SyntheticScene, make_scene
 
 W, H = 96, 72
 DELTA = 2.0  # scene units; a level-0 pixel is ~3.4 units wide on the sphere

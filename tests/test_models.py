@@ -1,8 +1,9 @@
 """The networks: shapes for every arch, and equality with the public code's outputs."""
 import numpy as np
 import pytest
-import torch
-from conftest import shared_path
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
+from support import shared_path
 
 from pvamvs.models import ARCHS, ModelConfig, build_model
 from pvamvs.models.checkpoint import load_checkpoint

@@ -3,7 +3,7 @@ import json
 
 import numpy as np
 import trimesh
-from conftest import run_cmd, shared_path
+from support import run_cmd, shared_path
 
 BBOX = (-0.073568, 0.021728, -0.012445, 0.028855, 0.181892, 0.062736)
 

@@ -6,9 +6,10 @@ import subprocess
 import time
 
 import pytest
-import torch
-from conftest import run_cmd
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
 from scene_factory import write_scene
+from support import run_cmd
 
 from pvamvs.models import ModelConfig, build_model
 from pvamvs.models.checkpoint import save_checkpoint

@@ -4,7 +4,7 @@ import os
 import cv2
 import numpy as np
 import pytest
-from conftest import shared_path
+from support import shared_path
 
 from pvamvs.core.errors import InputError
 from pvamvs.core.mvsnet_files import read_pair_file

@@ -10,11 +10,12 @@ import pytest
 
 from pvamvs.core.camera import Camera
 from pvamvs.core.pfm import read_pfm
+from pvamvs.core.view_score import mvsnet_angle_score as angle_weight
 from pvamvs.runtime.mvsnet_format import read_mvsnet_scene
 from pvamvs.synthetic import generate_dtu_layout, generate_scene, gt_points, render_scene, scene_gt_points
 from pvamvs.synthetic.__main__ import main as synth_main
 from pvamvs.synthetic.composition import SceneContent
-from pvamvs.synthetic.pairs import angle_weight, sample_points
+from pvamvs.synthetic.pairs import sample_points
 from pvamvs.synthetic.primitives import Box, Cylinder, Ellipsoid, Ground, Room, rotation_zyx
 from pvamvs.synthetic.render import random_look, render_view
 from pvamvs.synthetic.rigs import look_at

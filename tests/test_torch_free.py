@@ -10,9 +10,10 @@ import venv
 
 import numpy as np
 import pytest
-import torch
-from conftest import REPO, SHARED, run_cmd
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
 from scene_factory import write_scene
+from support import REPO, SHARED, run_cmd
 
 from pvamvs.core.pfm import read_pfm
 from pvamvs.models import ModelConfig, build_model

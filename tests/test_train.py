@@ -5,7 +5,8 @@ import json
 
 import numpy as np
 import pytest
-import torch
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
 
 from pvamvs.models.checkpoint import load_checkpoint, read_checkpoint
 from pvamvs.models.losses import plane_cross_entropy
