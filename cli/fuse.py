@@ -73,10 +73,11 @@ def scene_of(args: argparse.Namespace, summary: dict):
         args.scene, args.depths = args.inputs
     else:
         args.depths = args.inputs[0]
-        scene = summary.get("scene") if isinstance(summary.get("scene"), dict) else {}
-        if not scene.get("root"):
+        recorded = summary.get("scene")
+        run_scene: dict = recorded if isinstance(recorded, dict) else {}
+        if not run_scene.get("root"):
             raise InputError(args.depths, "no scene recorded (no pva-infer summary.json); give the scene folder first")
-        args.scene, args.format = scene["root"], args.format or scene.get("format")
+        args.scene, args.format = run_scene["root"], args.format or run_scene.get("format")
     scene = load_scene_from_args(args)
     run_pairs = os.path.join(args.depths, "pair.txt")
     if os.path.isfile(run_pairs):  # the sources the run itself used (view selection may have chosen them)

@@ -59,7 +59,7 @@ def read_levels(folder: str | os.PathLike, view_ids: Iterable[int]) -> list[tupl
     if not os.path.isdir(root):
         raise InputError(root, "missing folder (MMP needs levels/0, levels/1, ...)")
     ids = list(view_ids)
-    levels = []
+    levels: list[tuple[dict[int, np.ndarray], dict[int, np.ndarray]]] = []
     k = 0
     while os.path.isdir(os.path.join(root, str(k))):
         level_dir = os.path.join(root, str(k))

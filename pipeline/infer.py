@@ -180,8 +180,8 @@ def infer_view(
     model: DepthModel, cache: ImageCache, ids: list[int], level: int, sampling: str, interval_scale: float
 ):
     """One reference (``ids[0]``) at one level -> (DepthResult, hypotheses)."""
-    imgs, cams = zip(*(cache.get(v, level) for v in ids))
-    imgs, cams = list(imgs), list(cams)
+    pairs = [cache.get(v, level) for v in ids]
+    imgs, cams = [p[0] for p in pairs], [p[1] for p in pairs]
     h, w = imgs[0].shape[:2]
     for j in range(1, len(imgs)):
         if imgs[j].shape[:2] != (h, w):  # views of different sizes: bring sources to the reference's
@@ -273,6 +273,7 @@ def write_summary(path: str, model: DepthModel, scene: Scene, result: SceneResul
         "views": [asdict(v) for v in result.views],
         "skipped": {str(k): v for k, v in result.skipped.items()},
         "resumed": result.resumed,
+        "warnings": result.warnings,
         "seconds_per_view_median": float(np.median(secs)) if secs else None,
         "seconds_network_total": float(np.sum(secs)),
         **(extra or {}),

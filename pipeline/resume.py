@@ -30,12 +30,13 @@ def file_sha256(path: str) -> str:
 
 def view_key(model_sha: str, settings: dict, scene: Scene, ids: list[int]) -> str:
     """Hash of the inputs of one reference view's outputs."""
-    parts = {"model": model_sha, "settings": settings, "ids": ids, "views": []}
+    views: list[dict] = []
+    parts = {"model": model_sha, "settings": settings, "ids": ids, "views": views}
     for vid in ids:
         v = scene.views[vid]
         c = v.camera
         st = os.stat(v.image_path)
-        parts["views"].append(
+        views.append(
             {
                 "image": os.path.abspath(v.image_path),
                 "size": st.st_size,

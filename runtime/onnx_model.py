@@ -163,5 +163,5 @@ def _image_key(image: np.ndarray) -> bytes:
     a = np.ascontiguousarray(image)
     h = hashlib.blake2b(digest_size=16)
     h.update(repr((a.shape, a.dtype.str)).encode())
-    h.update(memoryview(a).cast("B"))
+    h.update(a.view(np.uint8).data if a.size else b"")
     return h.digest()

@@ -49,13 +49,17 @@ def random_look(rng: np.random.Generator, heterogeneity: float = 1.0, noise: boo
     def around(centre, spread, k=None):
         return centre + h * rng.uniform(-spread, spread, k)
 
+    def rgb(values) -> tuple[float, float, float]:
+        r, g, b = (float(v) for v in values)
+        return r, g, b
+
     return ViewLook(
         light_gain=float(around(0.85, 0.25)),
-        light_tint=tuple(float(v) for v in around(1.0, 0.06, 3)),
-        light_jitter=tuple(float(v) for v in h * rng.normal(0, 0.15, 3)),
+        light_tint=rgb(around(1.0, 0.06, 3)),
+        light_jitter=rgb(h * rng.normal(0, 0.15, 3)),
         ambient=float(around(0.35, 0.1)),
         exposure=float(around(1.0, 0.25)),
-        white_balance=tuple(float(v) for v in around(1.0, 0.06, 3)),
+        white_balance=rgb(around(1.0, 0.06, 3)),
         gamma=float(around(1.0, 0.12)),
         vignetting=float(h * rng.uniform(0.0, 0.3)),
         blur_sigma=float(h * rng.uniform(0.0, 0.7)) if rng.random() < 0.4 else 0.0,
@@ -205,7 +209,7 @@ def shade(
 def develop(radiance: np.ndarray, look: ViewLook, rng: np.random.Generator) -> np.ndarray:
     """Camera response: exposure, white balance, vignetting, gamma, blur, noise -> uint8 [h,w,3]."""
     h, w = radiance.shape[:2]
-    img = radiance * look.exposure * np.asarray(look.white_balance, np.float32)
+    img: np.ndarray = radiance * look.exposure * np.asarray(look.white_balance, np.float32)
     if look.vignetting > 0:
         ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
         r2 = ((xs - w / 2) ** 2 + (ys - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)

@@ -152,7 +152,7 @@ class Texture:
     scale: float
 
     def __post_init__(self) -> None:
-        levels = [np.ascontiguousarray(self.image, dtype=np.float32)]
+        levels: list[np.ndarray] = [np.ascontiguousarray(self.image, dtype=np.float32)]
         while levels[-1].shape[0] > 4:
             levels.append(cv2.resize(levels[-1], None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
         self.levels = levels
