@@ -13,7 +13,8 @@ from pvamvs.core.ply import read_ply, write_ply
 
 
 def header(path) -> list[str]:
-    data = open(path, "rb").read()
+    with open(path, "rb") as f:
+        data = f.read()
     return data[: data.index(b"end_header")].decode().splitlines()
 
 
@@ -104,7 +105,7 @@ def test_nan_inf_and_input_casts(tmp_path):
     p, c = read_ply(tmp_path / "c.ply")
     assert np.array_equal(p, expect, equal_nan=True) and np.array_equal(c, [[1, 2, 3], [4, 5, 6]]) and c.dtype == np.uint8
     with pytest.raises(ValueError, match="normals"):
-        write_ply(tmp_path / "d.ply", pts, normals=np.zeros((3, 3)))
+        write_ply(tmp_path / "d.ply", np.ones((2, 3)), normals=np.zeros((3, 3)))
 
 
 def test_big_endian_file_written_by_hand(tmp_path):
