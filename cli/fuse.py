@@ -20,7 +20,7 @@ from pvamvs.cli.scene_args import add_scene_flags, load_scene_from_args
 from pvamvs.core.atomic import atomic_path, write_bytes_atomic
 from pvamvs.core.cli_support import add_debug_flag, available_cpus, run_cli
 from pvamvs.core.errors import InputError
-from pvamvs.core.images import load_image
+from pvamvs.core.images import image_size, load_image
 from pvamvs.core.mvsnet_files import read_pair_file
 from pvamvs.core.onnx_contract import check_fusion_conf
 from pvamvs.core.options import add_option_flags, options_from_args
@@ -135,12 +135,12 @@ def run(args: argparse.Namespace) -> int:
     if skipped:
         say(f"{PROG}: note: no depth map for views {skipped}; they are neither references nor sources")
 
-    # The image is decoded once here for its size (camera scale) and again when its
-    # colours are needed, so that only one image is in memory at a time.
+    # K refers to the camera's image size (the file's, from its header, unless the
+    # calibration says otherwise); pixels are decoded only for colours.
     cameras = {}
     for v in depths:
-        h, w = load_image(scene.views[v].image_path).shape[:2]
-        cameras[v] = map_camera(scene.views[v].camera, (w, h), depths[v].shape)
+        cam = scene.views[v].camera
+        cameras[v] = map_camera(cam, cam.size or image_size(scene.views[v].image_path), depths[v].shape)
 
     if args.mmp:
         mmp_opt = options_from_args(MMPOptions, args, [*RUN_MMP_FIELDS, "edge_rel"], **{k: getattr(args, k) for k in RUN_FUSION_FIELDS})
