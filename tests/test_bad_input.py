@@ -134,7 +134,9 @@ def test_onnx_without_metadata_and_too_many_views(model, tmp_path):
     onnx.save(helper.make_model(g), str(plain))
     assert_clean_error(infer(plain, scene, tmp_path / "o"), "pva-infer", plain, "metadata lacks pva.arch")
     small = write_scene(tmp_path / "two", n_views=2)
-    assert_clean_error(infer(model, small, tmp_path / "o2"), "pva-infer", model, "N=3 views but no view of the scene has more than 1")
+    # Too few sources for N: run with sources repeated, and say so in one line.
+    small_run = infer(model, small, tmp_path / "o2")
+    assert small_run.returncode == 0 and "warning: the model takes N=3 views but no view has more than 1 sources" in small_run.stderr
 
 
 def test_grey_rgba_16bit_and_mixed_sizes_are_accepted(model, tmp_path):

@@ -95,7 +95,7 @@ def test_cli_matches_the_api_and_writes_a_ply(tmp_path, fuse):
 def test_cli_thresholds_and_masks(tmp_path, fuse):
     sc, dp, _ = write_case(tmp_path)
     a = fuse(str(sc), str(dp), "-o", str(tmp_path / "a.ply"), "--save-masks", str(tmp_path / "m"))
-    b = fuse(str(sc), str(dp), "-o", str(tmp_path / "b.ply"), "--conf", "0.99", "-q", "--workers", "2")
+    b = fuse(str(sc), str(dp), "-o", str(tmp_path / "b.ply"), "--conf", "0.99", "-q", "--threads", "2")
     assert len(read_ply(tmp_path / "b.ply")[0]) == 0 and "photo" not in b.stdout
     names = sorted(p.name for p in (tmp_path / "m").iterdir())
     assert names[:3] == ["00000000_final.png", "00000000_geo.png", "00000000_photo.png"] and len(names) == 18
