@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(None, str(e)) from None
     t0 = time.perf_counter()
     model = DepthModel(args.onnx or bundled_model_path(), threads=args.threads)
-    say(f"model {model.path}: {model.info.arch}, N={model.views}, D={','.join(map(str, model.info.depths))}; provider {model.provider}")
+    say(f"model {model.describe()}")
     s = run_demo(args.output, demo, model, options, say)
     c = s["cloud"] or {}
     rec_dir = s["reconstruction"]

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(None, str(e)) from None
     scene = load_scene_from_args(args)
     model = DepthModel(args.onnx or bundled_model_path(), provider=args.provider, threads=args.threads)
-    say(f"model {model.path}: {model.info.arch}, N={model.views}, D={','.join(map(str, model.info.depths))}; provider {model.provider}")
+    say(f"model {model.describe()}")
     say(f"scene {args.scene}: {scene.format}, {len(scene.views)} views; " + "; ".join(scene.notes))
     out = args.output or os.path.basename(os.path.normpath(args.scene)) + "-pva"
     rec = reconstruct(model, scene, out, options, Progress(len(scene.reference_ids())))

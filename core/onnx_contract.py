@@ -116,3 +116,22 @@ class ModelInfo:
     def depth_at(self, level: int) -> int:
         """D for a pyramid level; the last value repeats for deeper levels."""
         return self.depths[min(level, len(self.depths) - 1)]
+
+
+def check_graph_shapes(info: ModelInfo, shapes: dict[str, list]) -> None:
+    """The graph's input shapes (onnxruntime's: ints, or names for free dimensions)
+    agree with its ``pva.*`` metadata; ValueError names the first mismatch."""
+
+    def dim(name: str, axis: int):
+        shape = shapes.get(name)
+        return shape[axis] if shape is not None and len(shape) > axis else None
+
+    n = dim("images", 1)
+    if isinstance(n, int) and n != info.views:
+        raise ValueError(f"pva.views says {info.views} but the graph takes {n} views (input images is {shapes['images']})")
+    src = dim("src_rot", 1)
+    if isinstance(src, int) and src != info.views - 1:
+        raise ValueError(f"pva.views says {info.views} but the graph takes {src} source rotations (N-1)")
+    d = dim("depth_values", 1)
+    if isinstance(d, int) and set(info.depths) != {d}:
+        raise ValueError(f"pva.depths says {','.join(map(str, info.depths))} but the graph takes D={d} depth values")

@@ -7,7 +7,6 @@ Standard opset-17 ops only (GridSample needs >= 16), weights inside the file.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import os
 from dataclasses import dataclass
@@ -102,14 +101,6 @@ def with_input_defaults(model: onnx.ModelProto, defaults: dict[str, np.ndarray])
             raise RuntimeError(f"the traced graph has no input {name}")
         model.graph.initializer.append(numpy_helper.from_array(value, name))
     return model
-
-
-def sha256_of(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def example_inputs(views: int, depth: int, height: int, width: int, seed: int = 0) -> dict[str, np.ndarray]:

@@ -30,7 +30,7 @@ from pvamvs.core.options import POSITIVE, POSITIVE_INT, Rule, check_options, opt
 from pvamvs.core.pfm import read_pfm, write_pfm
 from pvamvs.core.progress import Progress
 from pvamvs.pipeline.preview import preview_panel, write_preview
-from pvamvs.pipeline.resume import MARKER, file_sha256, is_complete, is_pva_output, mark_complete, remove_partials, view_key
+from pvamvs.pipeline.resume import MARKER, is_complete, is_pva_output, mark_complete, remove_partials, view_key
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.pyramid import base_image, level_image, resize_to
 from pvamvs.runtime.scene import Scene
@@ -216,7 +216,7 @@ def infer_scene(
         "levels": options.levels, "sampling": sampling, "interval_scale": options.interval_scale,
         "max_size": options.max_size, "previews": options.previews, "format": model.info.format,
     }
-    model_sha = file_sha256(model.path)
+    model_sha = model.sha256
     keys = {ref: view_key(model_sha, settings, scene, [ref] + plan[ref][0]) for ref in refs if plan[ref][0]}
     done = prepare_output(out_dir, keys, options)
     write_pair_file(os.path.join(out_dir, "pair.txt"), scored_pairs(scene))

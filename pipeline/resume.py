@@ -20,14 +20,6 @@ from pvamvs.runtime.scene import Scene
 MARKER = ".pva"
 
 
-def file_sha256(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def view_key(model_sha: str, settings: dict, scene: Scene, ids: list[int]) -> str:
     """Hash of the inputs of one reference view's outputs."""
     views: list[dict] = []

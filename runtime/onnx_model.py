@@ -3,13 +3,16 @@ from __future__ import annotations
 
 import hashlib
 import os
+import time
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import onnxruntime as ort
 
 from pvamvs.core.camera import Camera, relative_projection
+from pvamvs.core.digest import file_sha256
 from pvamvs.core.errors import InputError
 from pvamvs.core.onnx_contract import (
     CACHED_FEATURES,
@@ -21,8 +24,13 @@ from pvamvs.core.onnx_contract import (
     OUTPUTS,
     SIZE_MULTIPLE,
     ModelInfo,
+    check_graph_shapes,
 )
+from pvamvs.core.onnx_file import inspect_onnx_file
 from pvamvs.runtime.providers import choose_providers
+from pvamvs.runtime.session_cache import create_session, default_cache_dir
+
+USE_DEFAULT: Any = object()  # cache_dir not given: the user cache folder (runtime.session_cache)
 
 
 @dataclass
@@ -47,10 +55,12 @@ class DepthModel:
     ``feature_cache=0`` turns this off.
     """
 
-    def __init__(self, path: str | os.PathLike, provider: str = "auto", threads: int = 0, feature_cache: int = 32):
+    def __init__(self, path: str | os.PathLike, provider: str = "auto", threads: int = 0, feature_cache: int = 32, cache_dir: str | None = USE_DEFAULT):
+        t0 = time.perf_counter()
         self.path = os.fspath(path)
         if not os.path.isfile(self.path):
             raise InputError(self.path, "no such model file")
+        inspect_onnx_file(self.path)  # before onnxruntime reads anything the file points to
         opts = ort.SessionOptions()
         if threads:
             opts.intra_op_num_threads = int(threads)
@@ -58,7 +68,9 @@ class DepthModel:
         opts.enable_mem_pattern = False
         opts.log_severity_level = 3
         try:
-            self.session = ort.InferenceSession(self.path, opts, providers=choose_providers(provider))
+            self.sha256 = file_sha256(self.path)
+            cache = default_cache_dir() if cache_dir is USE_DEFAULT else cache_dir
+            self.session, self.graph_source = create_session(ort, self.path, self.sha256, opts, choose_providers(provider), cache)
         except InputError:
             raise
         except Exception as e:
@@ -73,6 +85,10 @@ class DepthModel:
         names_out = [o.name for o in self.session.get_outputs()]
         if names_in[: len(INPUTS)] != list(INPUTS) or not set(OUTPUTS) <= set(names_out):
             raise InputError(self.path, f"unexpected graph signature: inputs {names_in}, outputs {names_out}")
+        try:
+            check_graph_shapes(self.info, {i.name: i.shape for i in self.session.get_inputs()})
+        except ValueError as e:
+            raise InputError(self.path, str(e)) from None
         self.provider = self.session.get_providers()[0]
         optional = {i.name for i in self.session.get_overridable_initializers()}
         self.caches_features = (
@@ -82,6 +98,13 @@ class DepthModel:
         self.feature_cache_size = feature_cache
         self._features: OrderedDict[bytes, np.ndarray] = OrderedDict()
         self.feature_stats = {"computed": 0, "reused": 0}
+        self.load_seconds = time.perf_counter() - t0
+
+    def describe(self) -> str:
+        """One line for the user: what the model is and how it was loaded."""
+        depths = ",".join(map(str, self.info.depths))
+        return (f"{self.path}: {self.info.arch}, N={self.views}, D={depths}; provider {self.provider}, "
+                f"loaded in {self.load_seconds:.1f} s (graph: {self.graph_source})")
 
     @property
     def views(self) -> int:
@@ -165,3 +188,4 @@ def _image_key(image: np.ndarray) -> bytes:
     h.update(repr((a.shape, a.dtype.str)).encode())
     h.update(a.view(np.uint8).data if a.size else b"")
     return h.digest()
+

@@ -7,8 +7,10 @@ environment or runs long training).
 """
 from __future__ import annotations
 
+import os
 import re
 import sys
+import tempfile
 
 import pytest
 
@@ -27,6 +29,12 @@ def pytest_collection_modifyitems(config, items):
         for name, on in (("torch", torch), ("shared", shared), ("slow", slow)):
             if on:
                 item.add_marker(name)
+
+
+def pytest_configure(config):
+    # onnxruntime's optimised graphs go to a folder of this run, not the user's cache.
+    if "PVA_CACHE_DIR" not in os.environ:
+        os.environ["PVA_CACHE_DIR"] = tempfile.mkdtemp(prefix="pva-test-cache-")
 
 
 @pytest.fixture(scope="session")
