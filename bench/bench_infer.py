@@ -126,7 +126,8 @@ def main(argv=None) -> int:
     tmp = tempfile.mkdtemp(prefix="pva-bench-infer-")
     onnx_path = args.onnx
     if not onnx_path:
-        from pvamvs.export.onnx_export import export_onnx, sha256_of
+        from pvamvs.core.digest import file_sha256 as sha256_of
+        from pvamvs.export.onnx_export import export_onnx
         from pvamvs.models.checkpoint import load_checkpoint
 
         onnx_path = os.path.join(tmp, "model.onnx")

@@ -111,7 +111,8 @@ def count_gflop(arch_ckpt: str, width: int, height: int, views: int, depth: int)
 def export_model(ckpt: str, views: int, depth: int, path: str, formulation: str) -> None:
     """Export ``ckpt`` with N=``views`` and one level of ``depth`` planes in the given
     graph formulation ("planes" or "reference")."""
-    from pvamvs.export.onnx_export import export_onnx, sha256_of
+    from pvamvs.core.digest import file_sha256 as sha256_of
+    from pvamvs.export.onnx_export import export_onnx
     from pvamvs.models.checkpoint import load_checkpoint
 
     net, _, _ = load_checkpoint(ckpt)

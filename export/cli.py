@@ -42,7 +42,8 @@ def parse_depths(text: str) -> tuple[int, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pvamvs.export.onnx_export import export_onnx, sha256_of
+    from pvamvs.core.digest import file_sha256 as sha256_of
+    from pvamvs.export.onnx_export import export_onnx
     from pvamvs.models.checkpoint import load_checkpoint
 
     out = args.output or os.path.splitext(args.checkpoint)[0] + ".onnx"

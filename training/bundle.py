@@ -19,7 +19,8 @@ import tempfile
 
 import torch
 
-from pvamvs.export.onnx_export import export_onnx, sha256_of
+from pvamvs.core.digest import file_sha256 as sha256_of
+from pvamvs.export.onnx_export import export_onnx
 from pvamvs.models.checkpoint import load_checkpoint
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
