@@ -82,9 +82,10 @@ def test_init_starts_from_weights_at_another_n_and_d(data, tmp_path):
 
 
 def test_loss_goes_down_when_overfitting_one_sample(data, tmp_path):
-    torch.manual_seed(0)
     run = tmp_path / "fit"
-    # One scene's 3 samples, 10 epochs: 30 steps.
+    # One scene's 3 samples, 10 epochs: 30 steps. Over seeds 0-7 the ratio below
+    # is 0.41 +- 0.034 (mean +- std) with OpenCV 5.1 and with 4.14, at most 0.48:
+    # 0.7 is 8 spreads away, so one seed (train() seeds the weights) suffices.
     opts = TrainOptions(train_data=data, out_dir=str(run), epochs=10, augment=False, lr=2e-3, **TINY)
     opts.train_list = str(run.parent / "one.txt")
     (run.parent / "one.txt").write_text("scene_000001\n")
@@ -134,17 +135,39 @@ def test_plane_cross_entropy_targets_the_two_planes_around_the_depth():
     assert float(plane_cross_entropy(p, hyp, gt, mask)) == pytest.approx(-(0.75 * np.log(0.75) + 0.25 * np.log(0.25)), rel=1e-6)
 
 
+def _mean_confidence(run_dir, samples) -> float:
+    """The trained model's mean 4-plane confidence over the given samples."""
+    model, _, _ = load_checkpoint(run_dir / "latest.ckpt")
+    model.eval()
+    with torch.no_grad():
+        confs = [float(model(*network_inputs({k: torch.from_numpy(v)[None] for k, v in s.items()}))["confidence"].mean()) for s in samples]
+    return float(np.mean(confs))
+
+
+# Measured on 2 cores, 4 seeds, 48 steps (the numbers in docs/opencv.md): the
+# with-CE minus without-CE confidence is 0.137 +- 0.015 (OpenCV 5.1) and
+# 0.127 +- 0.029 (OpenCV 4.14) (mean +- seed-to-seed std), every seed above 0.08;
+# after 6 steps it is only 0.04 +- 0.02, which a 0.05 margin cannot separate.
+CE_SEEDS = (0, 1, 2, 3)
+CE_EPOCHS = 8  # x 6 samples = 48 steps per run
+CE_MIN_EFFECT = 0.05
+
+
 def test_cross_entropy_term_sharpens_the_distribution(data, tmp_path):
-    # Same seed and steps; with the term, the mean 4-plane confidence on the
-    # training sample rises more than with the paper's L1 alone.
+    # Per seed, the same initial weights and data order with and without the
+    # term; the claim is the paired difference of the mean 4-plane confidence on
+    # the training samples, which is large next to its seed-to-seed spread (the
+    # confidence level itself varies by seed about as much as the effect).
+    samples = build_dataset(TrainOptions(train_data=data, out_dir=str(tmp_path), augment=False, **TINY), data, None, train=True)
+    samples = [samples[i] for i in range(len(samples))]
     confs = {}
-    for w in (0.0, 1.0):
-        run = tmp_path / f"ce{w}"
-        train(TrainOptions(train_data=data, out_dir=str(run), epochs=1, steps_per_epoch=30, lr=1e-3, ce_weight=w, augment=False, **TINY))
-        model, _, _ = load_checkpoint(run / "latest.ckpt")
-        sample = build_dataset(TrainOptions(train_data=data, out_dir=str(run), augment=False, **TINY), data, None, train=True)[0]
-        batch = {k: torch.from_numpy(v)[None] for k, v in sample.items()}
-        model.eval()
-        with torch.no_grad():
-            confs[w] = float(model(*network_inputs(batch))["confidence"].mean())
-    assert confs[1.0] > confs[0.0] + 0.05, confs
+    for seed in CE_SEEDS:
+        for w in (0.0, 1.0):
+            run = tmp_path / f"ce{w}_s{seed}"
+            train(TrainOptions(train_data=data, out_dir=str(run), epochs=CE_EPOCHS, lr=1e-3, ce_weight=w, augment=False, seed=seed, keep_epochs=False, **TINY))
+            confs[seed, w] = _mean_confidence(run, samples)
+    diffs = np.array([confs[s, 1.0] - confs[s, 0.0] for s in CE_SEEDS])
+    report = {"diffs": diffs.round(4).tolist(), "mean": round(float(diffs.mean()), 4), "std": round(float(diffs.std(ddof=1)), 4), "confs": confs}
+    assert diffs.min() > 0, report  # sharper for every seed
+    assert diffs.mean() > 2 * diffs.std(ddof=1), report  # the effect stands out of the seed-to-seed spread
+    assert diffs.mean() > CE_MIN_EFFECT, report  # and is large, not just consistent
