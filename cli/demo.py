@@ -15,9 +15,7 @@ import time
 from pvamvs.core.cli_support import add_debug_flag, run_cli
 from pvamvs.core.errors import InputError
 from pvamvs.core.options import add_option_flags, options_from_args
-from pvamvs.pipeline.demo import DemoOptions
-from pvamvs.pipeline.infer import InferOptions
-from pvamvs.pipeline.reconstruction import ReconstructOptions
+from pvamvs.pipeline.options import DemoOptions, InferOptions, ReconstructOptions
 
 
 def build_parser() -> argparse.ArgumentParser:

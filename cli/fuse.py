@@ -28,7 +28,7 @@ from pvamvs.core.ply import write_ply
 from pvamvs.fusion.depth_io import read_depth_folder, read_levels
 from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps, map_camera
 from pvamvs.fusion.mmp import MMPOptions, mmp_aggregate
-from pvamvs.pipeline.reconstruction import RUN_FUSION_FIELDS, RUN_MMP_FIELDS, ReconstructOptions
+from pvamvs.pipeline.options import RUN_FUSION_FIELDS, RUN_MMP_FIELDS, ReconstructOptions
 
 PROG = "pva-fuse"
 

@@ -11,8 +11,7 @@ from pvamvs.core.errors import InputError
 from pvamvs.core.options import add_option_flags, options_from_args
 from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.fusion.mmp import MMPOptions
-from pvamvs.pipeline.infer import InferOptions
-from pvamvs.pipeline.reconstruction import RUN_FUSION_FIELDS, RUN_MMP_FIELDS, ReconstructOptions
+from pvamvs.pipeline.options import RUN_FUSION_FIELDS, RUN_MMP_FIELDS, InferOptions, ReconstructOptions
 from pvamvs.runtime.providers import PROVIDERS
 
 

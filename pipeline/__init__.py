@@ -8,8 +8,8 @@
 from importlib import import_module
 
 _EXPORTS = {
-    "InferOptions": "infer", "SceneResult": "infer", "infer_scene": "infer",
-    "Reconstruction": "reconstruction", "ReconstructOptions": "reconstruction", "reconstruct": "reconstruction",
+    "InferOptions": "options", "SceneResult": "infer", "infer_scene": "infer",
+    "Reconstruction": "reconstruction", "ReconstructOptions": "options", "reconstruct": "reconstruction",
 }
 __all__ = sorted(_EXPORTS)
 

@@ -12,22 +12,19 @@ import dataclasses
 import json
 import os
 import time
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from pvamvs.core.atomic import write_bytes_atomic
 from pvamvs.core.errors import InputError
-from pvamvs.core.options import Rule, check_options, option
 from pvamvs.core.progress import Progress
-from pvamvs.pipeline.reconstruction import ReconstructOptions, reconstruct
+from pvamvs.pipeline.options import DemoOptions, ReconstructOptions
+from pvamvs.pipeline.reconstruction import reconstruct
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene_loader import load_scene
-from pvamvs.synthetic import MIXES, RIGS
 from pvamvs.synthetic.generate import generate_scene
 
-DEMO_SEED = 100100  # seeds >= 100000 are never used for training (training/README.md)
 TAU_FRACTION = 0.005
 
 
@@ -60,21 +57,6 @@ def score(scene_dir: str, result, points: np.ndarray) -> dict:
         "depth_maps": combine_depth_errors(per_view),
         "depth_median_relative_error": float(np.median(rel_all)) if rel_all.size else None,
     }
-
-
-@dataclass
-class DemoOptions:
-    seed: int = option(DEMO_SEED, f"scene seed (default {DEMO_SEED}; keep >= 100000)", Rule(int, 0))
-    views: int = option(10, "views in the scene", Rule(int, 3))
-    size: tuple[int, int] = (320, 256)
-    mix: str = option("demo", "object mix of the scene (none of them is seen in training at seeds >= 100000)", choices=sorted(MIXES))
-    rig: str = option("arc", "camera rig: object-centred arc (DTU-like) or walk-through", choices=RIGS)
-    overwrite: bool = option(False, "replace an earlier demo in the output folder")
-
-    def __post_init__(self) -> None:
-        check_options(self)
-        if min(self.size) < 64:
-            raise ValueError(f"size must be at least 64x64, got {self.size[0]}x{self.size[1]}")
 
 
 def run_demo(out: str, demo: DemoOptions, model: DepthModel, options: ReconstructOptions, say: Callable[[str], None] = lambda _: None) -> dict:

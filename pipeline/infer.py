@@ -26,27 +26,14 @@ from pvamvs.core.camera import Camera
 from pvamvs.core.errors import InputError
 from pvamvs.core.hypotheses import depth_hypotheses
 from pvamvs.core.mvsnet_files import read_cam_file, write_cam, write_pair_file
-from pvamvs.core.options import POSITIVE, POSITIVE_INT, Rule, check_options, option
 from pvamvs.core.pfm import read_pfm, write_pfm
 from pvamvs.core.progress import Progress
+from pvamvs.pipeline.options import InferOptions
 from pvamvs.pipeline.preview import preview_panel, write_preview
 from pvamvs.pipeline.resume import MARKER, is_complete, is_pva_output, mark_complete, remove_partials, view_key
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.pyramid import base_image, level_image, resize_to
 from pvamvs.runtime.scene import Scene
-
-
-@dataclass
-class InferOptions:
-    levels: int = option(3, "pyramid levels, downsampling 2, aggregated by MMP", POSITIVE_INT)
-    depth_sampling: str | None = option(None, "hypothesis sampling (default: the model's)", choices=("linear", "inverse"))
-    interval_scale: float = option(1.0, "MVSNet interval scale: interval = file interval * S", POSITIVE)
-    max_size: int | None = option(None, "cap the longest image side (pixels) before the network", Rule(int, 32))
-    overwrite: bool = option(False, "replace outputs that already exist")
-    previews: bool = option(True, "write OUT/preview/*.png", cli=False)
-
-    def __post_init__(self) -> None:
-        check_options(self)
 
 
 @dataclass

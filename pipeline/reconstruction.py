@@ -21,51 +21,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pvamvs.core.cli_support import available_cpus
-from pvamvs.core.options import FINITE, NONNEG_INT, check_options, option
 from pvamvs.core.progress import Progress
 from pvamvs.fusion.filter_fuse import FusionOptions
-from pvamvs.fusion.mmp import MMPOptions
 from pvamvs.pipeline.fuse import FuseReport, fuse_result
-from pvamvs.pipeline.infer import InferOptions, SceneResult, infer_scene, write_summary
+from pvamvs.pipeline.infer import SceneResult, infer_scene, write_summary
+from pvamvs.pipeline.options import ReconstructOptions
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene import Scene
 from pvamvs.runtime.scene_loader import load_scene
-
-# The fusion flags a whole run offers; the rest of FusionOptions is pva-fuse's.
-RUN_FUSION_FIELDS = ("min_views", "reproj", "rel_depth", "max_sources")
-RUN_MMP_FIELDS = ("eps_low", "eps_high")
-
-
-@dataclass
-class ReconstructOptions:
-    """Everything a whole run takes, with the defaults ``pva-infer`` shows.
-
-    ``conf`` None: the model's calibrated threshold (``pva.fusion_conf``), else
-    ``FusionOptions.conf``. ``threads`` 0: one per CPU, for the network and fusion.
-    ``fusion.conf`` and ``fusion.workers`` are replaced by those two.
-    """
-
-    infer: InferOptions = field(default_factory=InferOptions)
-    fusion: FusionOptions = field(default_factory=FusionOptions)
-    mmp: MMPOptions = field(default_factory=MMPOptions)
-    fuse: bool = True
-    conf: float | None = option(None, "photometric threshold: keep confidence > this (default: the model's calibrated value, else 0.9)", FINITE)
-    threads: int = option(0, "network and fusion threads (0: one per CPU)", NONNEG_INT)
-
-    def __post_init__(self) -> None:
-        check_options(self)
-
-    def resolved(self, model: DepthModel) -> tuple[FusionOptions, MMPOptions]:
-        """The fusion and MMP options this run uses with ``model``: its threshold,
-        the thread count, and MMP's geometric checks equal to fusion's."""
-        fusion = dataclasses.replace(
-            self.fusion,
-            conf=model.info.photometric_threshold(self.conf, FusionOptions.conf),
-            workers=self.threads or available_cpus(),
-        )
-        shared = {k: getattr(fusion, k) for k in RUN_FUSION_FIELDS}
-        return fusion, dataclasses.replace(self.mmp, **shared)
 
 
 @dataclass

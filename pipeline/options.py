@@ -1,0 +1,88 @@
+"""The options of a whole run, declared once (defaults, flag names, rules): the
+commands build their flags from these fields (:mod:`pvamvs.core.options`).
+
+Importing this module loads no onnxruntime, so a command's ``--help`` and its
+argument errors are quick.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from pvamvs.core.cli_support import available_cpus
+from pvamvs.core.options import FINITE, NONNEG_INT, POSITIVE, POSITIVE_INT, Rule, check_options, option
+from pvamvs.fusion.filter_fuse import FusionOptions
+from pvamvs.fusion.mmp import MMPOptions
+from pvamvs.synthetic.composition import MIXES
+from pvamvs.synthetic.rigs import RIGS
+
+if TYPE_CHECKING:
+    from pvamvs.runtime.onnx_model import DepthModel
+
+
+@dataclass
+class InferOptions:
+    levels: int = option(3, "pyramid levels, downsampling 2, aggregated by MMP", POSITIVE_INT)
+    depth_sampling: str | None = option(None, "hypothesis sampling (default: the model's)", choices=("linear", "inverse"))
+    interval_scale: float = option(1.0, "MVSNet interval scale: interval = file interval * S", POSITIVE)
+    max_size: int | None = option(None, "cap the longest image side (pixels) before the network", Rule(int, 32))
+    overwrite: bool = option(False, "replace outputs that already exist")
+    previews: bool = option(True, "write OUT/preview/*.png", cli=False)
+
+    def __post_init__(self) -> None:
+        check_options(self)
+
+
+# The fusion flags a whole run offers; the rest of FusionOptions is pva-fuse's.
+RUN_FUSION_FIELDS = ("min_views", "reproj", "rel_depth", "max_sources")
+RUN_MMP_FIELDS = ("eps_low", "eps_high")
+
+
+@dataclass
+class ReconstructOptions:
+    """Everything a whole run takes, with the defaults ``pva-infer`` shows.
+
+    ``conf`` None: the model's calibrated threshold (``pva.fusion_conf``), else
+    ``FusionOptions.conf``. ``threads`` 0: one per CPU, for the network and fusion.
+    ``fusion.conf`` and ``fusion.workers`` are replaced by those two.
+    """
+
+    infer: InferOptions = field(default_factory=InferOptions)
+    fusion: FusionOptions = field(default_factory=FusionOptions)
+    mmp: MMPOptions = field(default_factory=MMPOptions)
+    fuse: bool = True
+    conf: float | None = option(None, "photometric threshold: keep confidence > this (default: the model's calibrated value, else 0.9)", FINITE)
+    threads: int = option(0, "network and fusion threads (0: one per CPU)", NONNEG_INT)
+
+    def __post_init__(self) -> None:
+        check_options(self)
+
+    def resolved(self, model: "DepthModel") -> tuple[FusionOptions, MMPOptions]:
+        """The fusion and MMP options this run uses with ``model``: its threshold,
+        the thread count, and MMP's geometric checks equal to fusion's."""
+        fusion = dataclasses.replace(
+            self.fusion,
+            conf=model.info.photometric_threshold(self.conf, FusionOptions.conf),
+            workers=self.threads or available_cpus(),
+        )
+        shared = {k: getattr(fusion, k) for k in RUN_FUSION_FIELDS}
+        return fusion, dataclasses.replace(self.mmp, **shared)
+
+
+DEMO_SEED = 100100  # seeds >= 100000 are never used for training (training/README.md)
+
+
+@dataclass
+class DemoOptions:
+    seed: int = option(DEMO_SEED, f"scene seed (default {DEMO_SEED}; keep >= 100000)", Rule(int, 0))
+    views: int = option(10, "views in the scene", Rule(int, 3))
+    size: tuple[int, int] = (320, 256)
+    mix: str = option("demo", "object mix of the scene (none of them is seen in training at seeds >= 100000)", choices=sorted(MIXES))
+    rig: str = option("arc", "camera rig: object-centred arc (DTU-like) or walk-through", choices=RIGS)
+    overwrite: bool = option(False, "replace an earlier demo in the output folder")
+
+    def __post_init__(self) -> None:
+        check_options(self)
+        if min(self.size) < 64:
+            raise ValueError(f"size must be at least 64x64, got {self.size[0]}x{self.size[1]}")
