@@ -78,7 +78,7 @@ def scene_of(args: argparse.Namespace, summary: dict):
         if not run_scene.get("root"):
             raise InputError(args.depths, "no scene recorded (no pva-infer summary.json); give the scene folder first")
         args.scene, args.format = run_scene["root"], args.format or run_scene.get("format")
-    scene = load_scene_from_args(args)
+    scene = load_scene_from_args(args, need_depth_ranges=False)  # fusion needs none
     run_pairs = os.path.join(args.depths, "pair.txt")
     if os.path.isfile(run_pairs):  # the sources the run itself used (view selection may have chosen them)
         scene.pairs = read_pair_file(run_pairs)

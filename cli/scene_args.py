@@ -15,7 +15,7 @@ def add_scene_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bbox", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"), help="scene bounding box, for depth ranges the scene lacks")
 
 
-def load_scene_from_args(args: argparse.Namespace) -> Scene:
+def load_scene_from_args(args: argparse.Namespace, need_depth_ranges: bool = True) -> Scene:
     from pvamvs.runtime.scene_loader import load_scene
 
     if args.depth_range and not (0 < args.depth_range[0] < args.depth_range[1]):
@@ -27,4 +27,5 @@ def load_scene_from_args(args: argparse.Namespace) -> Scene:
         args.format,
         depth_range=tuple(args.depth_range) if args.depth_range else None,
         bbox=tuple(args.bbox) if args.bbox else None,
+        need_depth_ranges=need_depth_ranges,
     )

@@ -35,10 +35,13 @@ def load_scene(
     depth_range: tuple[float, float] | None = None,
     bbox: tuple[float, ...] | None = None,
     num_sources: int = 10,
+    need_depth_ranges: bool = True,
 ) -> Scene:
     """Read the scene; give every view a depth range and a ranked source list.
 
-    ``scene.notes`` records where ranges and pairs came from.
+    ``scene.notes`` records where ranges and pairs came from. Without
+    ``need_depth_ranges`` (fusing existing maps), views the scene gives no range
+    are left without one instead of refused.
     """
     root = os.fspath(root)
     fmt = format or detect_format(root)
@@ -48,9 +51,13 @@ def load_scene(
     scene = reader(root)
     if not scene.views:
         raise InputError(root, "the scene has no views")
-    origins = assign_depth_ranges(scene, depth_range, bbox)
-    kinds = sorted(set(origins.values()))
-    scene.notes.append(f"depth ranges from {', '.join(kinds)}")
+    try:
+        origins = assign_depth_ranges(scene, depth_range, bbox)
+        scene.notes.append(f"depth ranges from {', '.join(sorted(set(origins.values())))}")
+    except InputError:
+        if need_depth_ranges:
+            raise
+        scene.notes.append("no depth ranges")
     if not scene.pairs:
         ranked = select_views(scene, num_sources)
         scene.pairs = {v: [s for s, _ in srcs] for v, srcs in ranked.items()}

@@ -179,3 +179,21 @@ def test_fusion_never_imports_torch():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=os.path.dirname(__file__)).stdout
     assert out.strip() == "False"
+
+
+def test_cams_without_a_depth_line_fuse(tmp_path):
+    # Fusion needs no depth range: cam files without their last line are fine here
+    # (pva-infer, which does need one, refuses them).
+    sc, dp, _ = write_case(tmp_path)
+    with_range = fuse(str(sc), str(dp), "-o", str(tmp_path / "a.ply"), "-q")
+    for cam in (sc / "cams").iterdir():
+        cam.write_text(cam.read_text().replace("400 2 192\n", ""))
+    without = fuse(str(sc), str(dp), "-o", str(tmp_path / "b.ply"), "-q")
+    assert with_range.returncode == without.returncode == 0
+    assert (tmp_path / "a.ply").read_bytes() == (tmp_path / "b.ply").read_bytes()
+
+
+def test_an_infer_output_folder_alone_is_refused_without_a_recorded_scene(tmp_path):
+    sc, dp, _ = write_case(tmp_path)
+    proc = fuse(str(dp), "-o", str(tmp_path / "c.ply"))
+    assert proc.returncode == 2 and "no scene recorded" in proc.stderr and proc.stderr.count("\n") == 1
