@@ -181,7 +181,7 @@ def test_fusion_never_imports_torch():
     assert out.strip() == "False"
 
 
-def test_cams_without_a_depth_line_fuse(tmp_path):
+def test_cams_without_a_depth_line_fuse(fuse, tmp_path):
     # Fusion needs no depth range: cam files without their last line are fine here
     # (pva-infer, which does need one, refuses them).
     sc, dp, _ = write_case(tmp_path)
@@ -193,7 +193,7 @@ def test_cams_without_a_depth_line_fuse(tmp_path):
     assert (tmp_path / "a.ply").read_bytes() == (tmp_path / "b.ply").read_bytes()
 
 
-def test_an_infer_output_folder_alone_is_refused_without_a_recorded_scene(tmp_path):
+def test_an_infer_output_folder_alone_is_refused_without_a_recorded_scene(fuse, tmp_path):
     sc, dp, _ = write_case(tmp_path)
-    proc = fuse(str(dp), "-o", str(tmp_path / "c.ply"))
+    proc = fuse(str(dp), "-o", str(tmp_path / "c.ply"), check=False)
     assert proc.returncode == 2 and "no scene recorded" in proc.stderr and proc.stderr.count("\n") == 1
