@@ -36,3 +36,11 @@ def test_a_stereo_pair_runs_with_sources_repeated(tmp_path):
     assert "warning: the model takes N=5 views but no view has more than 1 sources" in proc.stderr
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert [v["sources"] for v in summary["views"]] == [[1, 1, 1, 1], [0, 0, 0, 0]]
+
+
+def test_pva_fuse_on_an_infer_folder_alone_gives_the_same_cloud(tmp_path):
+    # pva-fuse OUT: the scene is the one OUT/summary.json records, the sources OUT/pair.txt's.
+    scene_dir = write_scene(tmp_path / "scene", n_views=5, size=(128, 96))
+    run_cmd("pva-infer", str(scene_dir), "-o", str(tmp_path / "out"), "--levels", "1")
+    run_cmd("pva-fuse", str(tmp_path / "out"), "-o", str(tmp_path / "again.ply"))
+    assert (tmp_path / "again.ply").read_bytes() == (tmp_path / "out" / "fused.ply").read_bytes()
