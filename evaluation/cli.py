@@ -12,7 +12,7 @@ import json
 import math
 import os
 import sys
-from typing import Sequence
+from typing import Callable, Sequence
 
 from pvamvs.core.cli_support import add_debug_flag, positive, run_cli
 from pvamvs.core.errors import InputError
@@ -130,11 +130,13 @@ def _tanks_tau(args: argparse.Namespace) -> float:
     raise InputError(None, "Tanks and Temples mode needs --tau, --tt-scene or a crop file named after the scene")
 
 
-def _run_clouds(args: argparse.Namespace, mode: str) -> tuple[dict, float, str]:
+def _run_clouds(args: argparse.Namespace, mode: str, curve: bool = False) -> tuple[dict, float, str]:
     from pvamvs.evaluation.io import load_points
+    from pvamvs.evaluation.pointcloud import curve_thresholds
 
     progress = terminal_progress(sys.stderr)
     tau = _tanks_tau(args) if mode == "tanks" else (args.tau if args.tau is not None else DEFAULT_TAU)
+    thresholds = curve_thresholds(tau) if curve else None
     # Options files are read before the (possibly large) clouds so a typo fails fast.
     if mode == "dtu":
         from pvamvs.evaluation.dtu import load_obs_mask, load_plane
@@ -153,14 +155,14 @@ def _run_clouds(args: argparse.Namespace, mode: str) -> tuple[dict, float, str]:
             from pvamvs.evaluation.dtu import dtu_metrics
 
             metrics = dtu_metrics(pred, gt, obs, plane, tau=tau, max_dist=args.max_dist, seed=args.seed,
-                                  workers=args.workers, progress=progress)
+                                  workers=args.workers, progress=progress, thresholds=thresholds)
             header = f"DTU: prediction thinned to 0.2 mm, masked; distances >= {args.max_dist:g} dropped"
         elif mode == "tanks":
             from pvamvs.evaluation.tanks import tanks_metrics
 
             try:
                 metrics = tanks_metrics(pred, gt, tau, crop=crop, transform=align, max_dist=args.max_dist,
-                                        workers=args.workers, progress=progress)
+                                        workers=args.workers, progress=progress, thresholds=thresholds)
             except EmptyCloudError:
                 raise
             except ValueError as e:  # the alignment sends points to infinity
@@ -169,15 +171,24 @@ def _run_clouds(args: argparse.Namespace, mode: str) -> tuple[dict, float, str]:
         else:
             from pvamvs.evaluation.pointcloud import cloud_metrics
 
-            metrics = cloud_metrics(pred, gt, tau, args.max_dist, workers=args.workers, progress=progress)
+            metrics = cloud_metrics(pred, gt, tau, args.max_dist, workers=args.workers, progress=progress,
+                                    thresholds=thresholds)
             header = f"point clouds: distances capped at {args.max_dist:g}"
     except EmptyCloudError as e:
         raise InputError(args.pred if e.which == "pred" else args.gt, str(e)) from None
     return metrics, tau, header
 
 
-def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+def run(
+    args: argparse.Namespace,
+    parser: argparse.ArgumentParser,
+    after: Callable[[dict, float, str], None] | None = None,
+) -> int:
+    """Evaluate and print; ``after(metrics, tau, header)`` then gets a point-cloud result
+    with its ``"curve"`` (see :func:`pvamvs.evaluation.pointcloud.threshold_curve`)."""
     mode = _check_mode(parser, args)
+    if after is not None and mode == "depths":
+        parser.error("--report needs a point cloud (PRED --gt GT), not --depths")
     if mode == "depths":
         from pvamvs.evaluation.depthmaps import depth_folder_errors
 
@@ -192,11 +203,13 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         else:
             print(_depth_text(per_view, overall, tau))
         return 0
-    metrics, tau, header = _run_clouds(args, mode)
+    metrics, tau, header = _run_clouds(args, mode, curve=after is not None)
     if args.json:
         print(json.dumps(_json_value({k: metrics[k] for k in METRIC_KEYS})))
     else:
         print(_cloud_text(metrics, tau, header))
+    if after is not None:
+        after(metrics, tau, header)
     return 0
 
 

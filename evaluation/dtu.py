@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -219,6 +219,7 @@ def dtu_metrics(
     seed: int = 0,
     workers: int = 1,
     progress: Optional[ProgressFn] = None,
+    thresholds: Optional[Sequence[float]] = None,
 ) -> dict:
     """DTU accuracy / completeness (mm) of ``pred`` against the STL points of one scan.
 
@@ -251,4 +252,5 @@ def dtu_metrics(
         max_dist,
         beyond="drop",
         points={"pred": int(len(q_data)), "gt": int(len(q_stl))},
+        thresholds=thresholds,
     )

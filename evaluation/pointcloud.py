@@ -14,7 +14,7 @@ Definitions (``d(p, Q)`` = Euclidean distance from ``p`` to its nearest point of
 """
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Literal, Optional, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -103,12 +103,14 @@ def distance_metrics(
     *,
     beyond: Literal["cap", "drop"] = "cap",
     points: Optional[dict] = None,
+    thresholds: Optional[Sequence[float]] = None,
 ) -> dict:
     """Metrics from precomputed nearest-neighbour distances.
 
     ``beyond="cap"`` averages ``min(d, max_dist)``; ``beyond="drop"`` averages only the
     distances ``< max_dist`` (the DTU script's outlier rule). Precision and recall always
     count over every distance given. ``points`` overrides the reported point counts.
+    ``thresholds`` adds ``"curve"``: :func:`threshold_curve` at those distances.
     """
     if not (np.isfinite(tau) and tau > 0):
         raise ValueError(f"tau must be a positive number, got {tau}")
@@ -132,7 +134,7 @@ def distance_metrics(
     completeness = mean(d_comp)
     precision = float(np.count_nonzero(d_acc < tau) / d_acc.size)
     recall = float(np.count_nonzero(d_comp < tau) / d_comp.size)
-    return {
+    out = {
         "points": dict(points) if points is not None else {"pred": int(d_acc.size), "gt": int(d_comp.size)},
         "accuracy": accuracy,
         "completeness": completeness,
@@ -140,6 +142,33 @@ def distance_metrics(
         "precision": precision,
         "recall": recall,
         "fscore": fscore(precision, recall),
+    }
+    if thresholds is not None:
+        out["curve"] = threshold_curve(d_acc, d_comp, thresholds)
+    return out
+
+
+def curve_thresholds(tau: float, count: int = 40, upto: float = 4.0) -> np.ndarray:
+    """``count`` evenly spaced distance thresholds in (0, ``upto`` * tau]; tau is one of
+    them when ``count / upto`` is a whole number (the default: the 10th of 40)."""
+    return np.linspace(0.0, upto * tau, count + 1)[1:]
+
+
+def threshold_curve(pred_to_gt: np.ndarray, gt_to_pred: np.ndarray, thresholds: Sequence[float]) -> dict:
+    """Precision, recall and F-score at each threshold (strict ``<``, as at tau):
+    ``{"threshold": [...], "precision": [...], "recall": [...], "fscore": [...]}``."""
+    t = np.asarray(thresholds, dtype=np.float64)
+    d_acc = np.sort(np.asarray(pred_to_gt, dtype=np.float64))
+    d_comp = np.sort(np.asarray(gt_to_pred, dtype=np.float64))
+    if d_acc.size == 0 or d_comp.size == 0:
+        raise EmptyCloudError("pred" if d_acc.size == 0 else "gt", "no point to evaluate")
+    precision = np.searchsorted(d_acc, t, side="left") / d_acc.size
+    recall = np.searchsorted(d_comp, t, side="left") / d_comp.size
+    return {
+        "threshold": t.tolist(),
+        "precision": precision.tolist(),
+        "recall": recall.tolist(),
+        "fscore": [fscore(p, r) for p, r in zip(precision.tolist(), recall.tolist())],
     }
 
 
@@ -151,17 +180,19 @@ def cloud_metrics(
     *,
     workers: int = 1,
     progress: Optional[ProgressFn] = None,
+    thresholds: Optional[Sequence[float]] = None,
 ) -> dict:
     """Accuracy / completeness / overall / precision / recall / F-score of ``pred`` against ``gt``.
 
     Both are [N,3] arrays in the same units as ``tau`` and ``max_dist``. Returns a dict with
-    the keys of :data:`METRIC_KEYS`; ``points`` is ``{"pred": N_pred, "gt": N_gt}``.
+    the keys of :data:`METRIC_KEYS`; ``points`` is ``{"pred": N_pred, "gt": N_gt}``;
+    ``thresholds``: also ``"curve"`` (see :func:`distance_metrics`).
     """
     pred = as_points(pred, "pred")
     gt = as_points(gt, "gt")
     d_acc = nearest_distances(pred, cKDTree(gt), workers=workers, progress=progress, label="accuracy")
     d_comp = nearest_distances(gt, cKDTree(pred), workers=workers, progress=progress, label="completeness")
-    return distance_metrics(d_acc, d_comp, tau, max_dist, beyond="cap")
+    return distance_metrics(d_acc, d_comp, tau, max_dist, beyond="cap", thresholds=thresholds)
 
 
 def canonical_order(points: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -173,6 +173,7 @@ def tanks_metrics(
     max_dist: float = np.inf,
     workers: int = 1,
     progress: Optional[ProgressFn] = None,
+    thresholds: Optional[Sequence[float]] = None,
 ) -> dict:
     """Tanks-and-Temples precision / recall / F-score at ``tau`` (and capped mean distances).
 
@@ -197,7 +198,7 @@ def tanks_metrics(
     gt = voxel_downsample(gt, tau / 2.0)
     d_pred = nearest_distances(pred, cKDTree(gt), workers=workers, progress=progress, label="precision")
     d_gt = nearest_distances(gt, cKDTree(pred), workers=workers, progress=progress, label="recall")
-    return distance_metrics(d_pred, d_gt, tau, max_dist, beyond="cap")
+    return distance_metrics(d_pred, d_gt, tau, max_dist, beyond="cap", thresholds=thresholds)
 
 
 def scene_tau(name: str) -> Optional[float]:
