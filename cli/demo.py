@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_option_flags(p, InferOptions, ["levels"])
     p.add_argument("--onnx", help="model to use instead of the bundled one")
     add_option_flags(p, ReconstructOptions, ["conf", "threads"])
+    p.add_argument("--no-report", action="store_true", help="do not write OUT/report.html (cloud in 3D, maps, scores)")
     add_option_flags(p, DemoOptions, ["overwrite"])
     add_debug_flag(p)
     return p
@@ -52,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     from pvamvs.runtime.onnx_model import DepthModel
 
     try:
-        demo = options_from_args(DemoOptions, args, size=_size(args.size))
+        demo = options_from_args(DemoOptions, args, size=_size(args.size), report=not args.no_report)
         options = ReconstructOptions(infer=InferOptions(levels=args.levels), conf=args.conf, threads=args.threads)
     except ValueError as e:
         raise InputError(None, str(e)) from None
@@ -70,6 +71,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         print("  no points were fused: recall 0, F-score 0.000")
     print(f"  level-0 depth maps: median relative error {s['depth_median_relative_error']:.4f}")
+    if s.get("report") is not None:
+        r = s["report"]
+        say(f"report {r.path} ({r.bytes / 1e6:.1f} MB, {r.seconds:.1f} s): open it in a browser")
     secs = s["seconds"]
     say(f"done in {time.perf_counter() - t0:.1f} s (scene {secs['generate']:.1f} s, reconstruction {secs['reconstruct']:.1f} s)")
     return 0

@@ -24,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", help="output folder (default: ./<scene name>-pva)")
     add_option_flags(p, InferOptions, ["levels", "depth_sampling", "interval_scale", "max_size"])
     p.add_argument("--no-preview", action="store_true", help="do not write OUT/preview/*.png")
+    p.add_argument("--no-report", action="store_true", help="do not write OUT/report.html (the run's page: cloud in 3D, maps, summary)")
     p.add_argument("--provider", default="auto", choices=["auto", *PROVIDERS], help="onnxruntime execution provider")
     add_option_flags(p, ReconstructOptions, ["threads"])
     p.add_argument("--no-fusion", action="store_true", help="write depth maps only, no point cloud")
@@ -43,6 +44,7 @@ def options_of(args: argparse.Namespace) -> ReconstructOptions:
         fusion=options_from_args(FusionOptions, args, RUN_FUSION_FIELDS),
         mmp=options_from_args(MMPOptions, args, RUN_MMP_FIELDS),
         fuse=not args.no_fusion,
+        report=not args.no_report,
         conf=args.conf,
         threads=args.threads,
     )
@@ -78,6 +80,9 @@ def run(args: argparse.Namespace) -> int:
         mmp = f", MMP replaced {fused.mmp_replaced} pixels" if fused.mmp_replaced is not None else ""
         dropped = f", dropped {fused.nonfinite_dropped} non-finite depths" if fused.nonfinite_dropped else ""
         say(f"fused {fused.points} points into {fused.path} (confidence > {rec.fusion_options.conf:g}){mmp}{dropped}")
+    if rec.report is not None:
+        r = rec.report
+        say(f"report {r.path} ({r.bytes / 1e6:.1f} MB, {r.seconds:.1f} s): open it in a browser")
     for v in result.views:
         if v.note:
             say(f"view {v.ref}: {v.note}")

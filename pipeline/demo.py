@@ -22,6 +22,7 @@ from pvamvs.core.errors import InputError
 from pvamvs.core.options import Rule, check_options, option
 from pvamvs.core.progress import Progress
 from pvamvs.pipeline.reconstruction import ReconstructOptions, reconstruct
+from pvamvs.pipeline.report import write_evaluation, write_report
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene_loader import load_scene
 from pvamvs.synthetic import MIXES, RIGS
@@ -40,23 +41,31 @@ def gt_at_map(gt: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 
 
 def score(scene_dir: str, result, points: np.ndarray) -> dict:
-    """Cloud and level-0 depth-map metrics against the generated ground truth."""
-    from pvamvs.evaluation import cloud_metrics, combine_depth_errors, depth_map_errors
+    """Cloud and level-0 depth-map metrics against the generated ground truth;
+    ``"curve"``: precision/recall/F-score against the distance threshold, ``"views"``:
+    each view's median relative depth error."""
+    from pvamvs.evaluation import cloud_metrics, combine_depth_errors, curve_thresholds, depth_map_errors
     from pvamvs.synthetic.ground_truth import gt_points, median_scene_depth, read_scene_depths
 
     cams, depths = read_scene_depths(scene_dir)
     tau = TAU_FRACTION * median_scene_depth(depths)
-    cloud = cloud_metrics(points, gt_points(cams, depths, step=4), tau=tau, max_dist=20 * tau) if len(points) else None
-    per_view, rel = [], []
+    cloud = curve = None
+    if len(points):
+        cloud = cloud_metrics(points, gt_points(cams, depths, step=4), tau=tau, max_dist=20 * tau, thresholds=curve_thresholds(tau))
+        curve = cloud.pop("curve")
+    per_view, rel, view_rel = [], [], {}
     for v, (depth, _, _) in sorted(result.maps[0].items()):
         gt = gt_at_map(depths[v], depth.shape)
         per_view.append(depth_map_errors(depth, gt, tau))
         valid = gt > 0
         rel.append(np.abs(depth[valid] - gt[valid]) / gt[valid])
+        view_rel[v] = float(np.nanmedian(rel[-1])) if rel[-1].size else None
     rel_all = np.concatenate(rel) if rel else np.zeros(0)
     return {
         "tau": tau,
         "cloud": cloud,
+        "curve": curve,
+        "views": view_rel,
         "depth_maps": combine_depth_errors(per_view),
         "depth_median_relative_error": float(np.median(rel_all)) if rel_all.size else None,
     }
@@ -70,6 +79,7 @@ class DemoOptions:
     mix: str = option("demo", "object mix of the scene (none of them is seen in training at seeds >= 100000)", choices=sorted(MIXES))
     rig: str = option("arc", "camera rig: object-centred arc (DTU-like) or walk-through", choices=RIGS)
     overwrite: bool = option(False, "replace an earlier demo in the output folder")
+    report: bool = option(True, "write OUT/report.html", cli=False)
 
     def __post_init__(self) -> None:
         check_options(self)
@@ -92,12 +102,22 @@ def run_demo(out: str, demo: DemoOptions, model: DepthModel, options: Reconstruc
     scene = load_scene(scene_dir)
     rec_dir = os.path.join(out, "reconstruction")
     options = dataclasses.replace(options, infer=dataclasses.replace(options.infer, overwrite=True), fuse=True)
+    options = dataclasses.replace(options, report=False)  # the demo's report, with the scores, is OUT/report.html
     t1 = time.perf_counter()
     rec = reconstruct(model, scene, rec_dir, options, Progress(len(scene.reference_ids())))
     t_run = time.perf_counter() - t1
     metrics = score(scene_dir, rec.result, rec.points)
+    curve, view_errors = metrics.pop("curve"), metrics.pop("views")
     summary = {"seed": demo.seed, "mix": demo.mix, "rig": demo.rig, "views": demo.views, "size": list(demo.size), "model": model.path, "provider": model.provider,
                "points": rec.fused.points, "fusion_conf": rec.fusion_options.conf, "seconds": {"generate": t_gen, "reconstruct": t_run}, **metrics}
+    write_evaluation(rec_dir, {
+        "source": "pva-demo", "gt": "the generated scene's exact depth maps (scene/)", "tau": metrics["tau"], "max_dist": 20 * metrics["tau"],
+        "note": f"tau = {TAU_FRACTION:.1%} of the median scene depth; distances capped at 20 tau in accuracy and completeness.",
+        "metrics": metrics["cloud"], "curve": curve, "views": view_errors,
+        "depth_median_relative_error": metrics["depth_median_relative_error"],
+    })
     write_bytes_atomic(os.path.join(out, "summary.json"), (json.dumps(summary, indent=1) + "\n").encode())
     summary["reconstruction"] = rec_dir
+    if demo.report:
+        summary["report"] = write_report(out)
     return summary

@@ -269,7 +269,7 @@ def write_summary(path: str, model: DepthModel, scene: Scene, result: SceneResul
     summary = {
         "model": {"path": model.path, **asdict(model.info)},
         "provider": model.provider,
-        "scene": {"root": scene.root, "format": scene.format, "views": len(scene.views), "notes": scene.notes},
+        "scene": {"root": os.path.abspath(scene.root), "format": scene.format, "views": len(scene.views), "notes": scene.notes},
         "views": [asdict(v) for v in result.views],
         "skipped": {str(k): v for k, v in result.skipped.items()},
         "resumed": result.resumed,

@@ -28,6 +28,7 @@ from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.fusion.mmp import MMPOptions
 from pvamvs.pipeline.fuse import FuseReport, fuse_result
 from pvamvs.pipeline.infer import InferOptions, SceneResult, infer_scene, write_summary
+from pvamvs.pipeline.report import ReportResult, write_report
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene import Scene
 from pvamvs.runtime.scene_loader import load_scene
@@ -52,6 +53,7 @@ class ReconstructOptions:
     fuse: bool = True
     conf: float | None = option(None, "photometric threshold: keep confidence > this (default: the model's calibrated value, else 0.9)", FINITE)
     threads: int = option(0, "network and fusion threads (0: one per CPU)", NONNEG_INT)
+    report: bool = option(True, "write OUT/report.html: the cloud in 3D, each view's maps, the summary", cli=False)
 
     def __post_init__(self) -> None:
         check_options(self)
@@ -78,6 +80,7 @@ class Reconstruction:
     fusion_options: FusionOptions | None = None
     summary: dict = field(default_factory=dict)
     seconds: float = 0.0
+    report: ReportResult | None = None
 
     @property
     def maps(self):
@@ -104,7 +107,8 @@ def reconstruct(
     progress: Progress | None = None,
 ) -> Reconstruction:
     """Every reference view at every level, ``OUT/fused.ply`` (unless
-    ``options.fuse`` is off) and ``OUT/summary.json``; the arrays are returned."""
+    ``options.fuse`` is off), ``OUT/summary.json`` and ``OUT/report.html`` (unless
+    ``options.report`` is off); the arrays are returned."""
     t0 = time.perf_counter()
     options = options or ReconstructOptions()
     if isinstance(model, (str, os.PathLike)):
@@ -126,5 +130,7 @@ def reconstruct(
             "options": dataclasses.asdict(fusion), "views": rec.fused.views,
         }
     rec.summary = write_summary(os.path.join(out_dir, "summary.json"), model, scene, result, extra)
+    if options.report:
+        rec.report = write_report(out_dir)
     rec.seconds = time.perf_counter() - t0
     return rec

@@ -29,6 +29,20 @@ def detect_format(root: str) -> str:
     raise InputError(root, "not a scene: expected images/+cams/+pair.txt (MVSNet), sparse/ (COLMAP) or *_par.txt (Middlebury)")
 
 
+def read_scene(root: str | os.PathLike, format: str | None = None) -> Scene:
+    """The views (images and cameras) and pairs as the scene's files give them, with no
+    depth ranges or view selection added (:func:`load_scene` adds those)."""
+    root = os.fspath(root)
+    fmt = format or detect_format(root)
+    reader = {"mvsnet": read_mvsnet_scene, "colmap": read_colmap_scene, "middlebury": read_middlebury_scene}.get(fmt)
+    if reader is None:
+        raise InputError(None, f"unknown scene format {fmt!r} (choose from {', '.join(FORMATS)})")
+    scene = reader(root)
+    if not scene.views:
+        raise InputError(root, "the scene has no views")
+    return scene
+
+
 def load_scene(
     root: str | os.PathLike,
     format: str | None = None,
@@ -40,14 +54,7 @@ def load_scene(
 
     ``scene.notes`` records where ranges and pairs came from.
     """
-    root = os.fspath(root)
-    fmt = format or detect_format(root)
-    reader = {"mvsnet": read_mvsnet_scene, "colmap": read_colmap_scene, "middlebury": read_middlebury_scene}.get(fmt)
-    if reader is None:
-        raise InputError(None, f"unknown scene format {fmt!r} (choose from {', '.join(FORMATS)})")
-    scene = reader(root)
-    if not scene.views:
-        raise InputError(root, "the scene has no views")
+    scene = read_scene(root, format)
     origins = assign_depth_ranges(scene, depth_range, bbox)
     kinds = sorted(set(origins.values()))
     scene.notes.append(f"depth ranges from {', '.join(kinds)}")
