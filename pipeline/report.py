@@ -319,13 +319,13 @@ def subsample(count: int, max_points: int, seed: int = 0) -> np.ndarray | None:
 
 
 def frustum_lines(cam: Camera, size: tuple[int, int], depth: float) -> np.ndarray:
-    """[16, 3] polyline vertices (NaN rows separate pieces) of a camera's frustum:
-    centre to the four image corners at ``depth``, then the far rectangle."""
+    """[17, 3] polyline vertices (NaN rows end pieces, the last one included) of a
+    camera's frustum: centre to the four image corners at ``depth``, then the far rectangle."""
     w, h = size
     corners = cam.unproject(np.array([[0, 0], [w, 0], [w, h], [0, h]], dtype=np.float64) - 0.5, np.full(4, depth))
     c = cam.center
     gap = np.full(3, np.nan)
-    rows = [c, corners[0], gap, c, corners[1], gap, c, corners[2], gap, c, corners[3], gap, *corners, corners[0]]
+    rows = [c, corners[0], gap, c, corners[1], gap, c, corners[2], gap, c, corners[3], gap, *corners, corners[0], gap]
     return np.array(rows)
 
 

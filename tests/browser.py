@@ -219,6 +219,28 @@ def cloud_pixels(look: PageLook, background: str, colors: np.ndarray, tolerance:
     return int(len(drawn)), int(np.count_nonzero(dist <= tolerance))
 
 
+def assert_report_works_in_browser(page, ply, views: int) -> None:
+    """The browser tests' checks on one report page; ``views``: reconstructed views in it."""
+    from pvamvs.core.ply import read_ply
+    from pvamvs.pipeline.report import FRUSTUM_COLOR, SCENE_BG
+
+    look = look_at_report(page)
+    severe = [e for e in look.console if e.get("level") == "SEVERE"]
+    assert severe == [], severe
+    assert look.errors == ""
+    # Self-contained: nothing but data: URIs was loaded.
+    assert [r for r in look.resources if not r.startswith("data:")] == []
+    # photo, depth and confidence per view, all decoded
+    assert len(look.images) == 3 * views, look.images
+    assert all(i["complete"] and i["naturalWidth"] > 0 for i in look.images), [i for i in look.images if not i["naturalWidth"]]
+    _, colors = read_ply(ply)
+    drawn, matching = cloud_pixels(look, SCENE_BG, colors)
+    assert drawn > 2000, f"only {drawn} pixels of the 3D view differ from the background"
+    assert matching > 0.5 * drawn, f"{matching} of {drawn} drawn pixels have the colour of some point"
+    _, frusta = cloud_pixels(look, SCENE_BG, np.array([[int(FRUSTUM_COLOR[i:i + 2], 16) for i in (1, 3, 5)]]), tolerance=40)
+    assert frusta > 50, "no camera frustum drawn"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="Screenshot of a pva report page in headless Chromium.")
     p.add_argument("page")
