@@ -491,6 +491,14 @@ def _e(value: Any) -> str:
     return html.escape(str(value))
 
 
+def _near(path: Any, home: str) -> Any:
+    """``path`` relative to the report's folder when it lies inside it (the page travels with it)."""
+    if not isinstance(path, str):
+        return path
+    rel = os.path.relpath(os.path.abspath(path), os.path.abspath(home))
+    return rel + "/" if not rel.startswith("..") else path
+
+
 def _secs(value: Any) -> str:
     return f"{value:.2f} s" if isinstance(value, (int, float)) else "-"
 
@@ -510,7 +518,7 @@ def _summary_rows(run: RunData, shown: int, total: int) -> tuple[list, list]:
     scene = _dict(s.get("scene"))
     depths = model.get("depths")
     left: list[tuple[str, Any]] = [
-        ("scene", scene.get("root")),
+        ("scene", _near(scene.get("root"), run.home)),
         ("layout", f"{scene.get('format', '?')}, {scene.get('views', '?')} views"),
         ("model", os.path.basename(str(model.get("path", "?")))),
         ("network", f"{model.get('arch', '?')}, N={model.get('views', '?')}, D={','.join(map(str, depths)) if isinstance(depths, list) else '?'}"),
@@ -617,7 +625,7 @@ def render(run: RunData, options: ReportOptions) -> tuple[str, int, int]:
     eval_html = ""
     if run.evaluation:
         fig = curve_figure(run.evaluation)
-        fig_html = pio.to_html(fig, config={"displaylogo": False, "responsive": True}, include_plotlyjs=False, full_html=False,
+        fig_html = pio.to_html(fig, config={"displayModeBar": False, "responsive": True}, include_plotlyjs=False, full_html=False,
                                validate=False, div_id="curve", default_height="340px") if fig else ""
         eval_html = _evaluation_html(run.evaluation, fig_html)
     left, right = _summary_rows(run, shown, total)
@@ -633,7 +641,7 @@ def render(run: RunData, options: ReportOptions) -> tuple[str, int, int]:
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
         f"<title>{_e(title)}</title><style>{_CSS.replace('SCENE_BG', SCENE_BG)}</style><script>{_ERROR_HOOK}</script>",
         f"<script>{get_plotlyjs()}</script></head>",
-        f'<body><main><h1>{_e(title)}</h1><p class="sub">{_e(run.folder)} &middot; written {written}</p>',
+        f'<body><main><h1>{_e(title)}</h1><p class="sub">{"pva-demo" if run.demo else "pva-infer"} output &middot; written {written}</p>',
         f'<div class="card cloud">{cloud_html}</div><p class="caption" id="cloud-caption">{_e(caption)}</p>',
         f'<h2>Summary</h2><div class="card grid"><div>{_kv(left)}</div><div>{_kv(right)}</div></div>',
         eval_html,
