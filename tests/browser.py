@@ -6,7 +6,7 @@ Standard library only (urllib): no selenium. Debian's ``chromium`` and
 
 WebGL without a GPU runs on SwiftShader (``--use-angle=swiftshader``).
 
-    python tests/browser.py demo/report.html docs/report.png [--size 1100x1400]
+    python tests/browser.py pva-demo/report.html docs/report.png --size 1000x1500 --width 880
 
 writes a screenshot of a page (how ``docs/report.png`` was made).
 """
@@ -245,14 +245,23 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="Screenshot of a pva report page in headless Chromium.")
     p.add_argument("page")
     p.add_argument("png")
-    p.add_argument("--size", default="1100x1400", help="viewport WxH (default 1100x1400)")
+    p.add_argument("--size", default="1100x1400", help="window WxH (default 1100x1400)")
+    p.add_argument("--width", type=int, help="scale the screenshot to this width")
     args = p.parse_args(argv)
     w, h = (int(v) for v in args.size.split("x"))
     with browser((w, h)) as b:
         b.open(args.page)
         b.wait_for("return document.body && document.body.dataset.cloud === 'drawn'", what="the 3D view")
         time.sleep(1.0)
-        Path(args.png).write_bytes(b.screenshot())
+        png = b.screenshot()
+    if args.width:
+        import cv2
+
+        shot = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+        h, w = shot.shape[:2]
+        shot = cv2.resize(shot, (args.width, int(round(h * args.width / w))), interpolation=cv2.INTER_AREA)
+        png = cv2.imencode(".png", shot, [cv2.IMWRITE_PNG_COMPRESSION, 9])[1].tobytes()
+    Path(args.png).write_bytes(png)
     return 0
 
 
