@@ -102,14 +102,18 @@ def test_the_subsample_is_seeded_and_a_small_cloud_is_drawn_whole(tmp_path):
     assert "Showing all 300 points" in Path(r.path).read_text()
 
 
-def test_weak_views_are_named_and_drawn_apart(tmp_path):
+def test_weak_and_skipped_views_are_named_and_drawn_apart(tmp_path):
     out = fake_run(tmp_path, n_views=5, weak_view=2)
+    summary = json.loads((out / "summary.json").read_text())
+    summary["skipped"] = {"5": "no source views"}
+    (out / "summary.json").write_text(json.dumps(summary))
     run = read_run(out)
     weak = {v.ref: v.weak for v in run.views if v.weak}
-    assert list(weak) == [2]
+    assert list(weak) == [2, 5] and weak[5] == ["skipped: no source views"]
     assert any(w.startswith("confident 0%") for w in weak[2]) and any(w.startswith("fused points 10") for w in weak[2])
     page = Path(write_report(out).path).read_text()
-    assert 'href="#view-2"' in page and "weak views (1)" in page and "cameras (4)" in page
+    assert 'href="#view-2"' in page and 'href="#view-5"' in page and "weak views (1)" in page and "cameras (4)" in page
+    assert len(parse(page).images) == 15  # the skipped view has no maps
 
 
 def test_the_frustum_reaches_the_image_corners_at_its_depth(tmp_path):

@@ -17,17 +17,18 @@ pytestmark = pytest.mark.skipif(isinstance(FOUND, str), reason=str(FOUND))
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
-    out = tmp_path_factory.mktemp("report") / "demo"
-    run_cmd("pva-demo", "-o", str(out), "--views", "5", "--size", "160x128", "--levels", "2")
+    """README's first command: pva-demo -o pva-demo (10 views of 320x256, the bundled model)."""
+    out = tmp_path_factory.mktemp("report") / "pva-demo"
+    run_cmd("pva-demo", "-o", str(out))
     return out
 
 
 def test_demo_report_draws_the_cloud_and_loads_every_thumbnail(demo):
-    assert_report_works_in_browser(demo / "report.html", demo / "reconstruction" / "fused.ply", views=5)
+    assert_report_works_in_browser(demo / "report.html", demo / "reconstruction" / "fused.ply", views=10)
 
 
 def test_a_subsampled_report_from_pva_report_works_too(demo, tmp_path):
     page = tmp_path / "small.html"
     proc = run_cmd("pva-report", str(demo), "-o", str(page), "--max-points", "500")
     assert "showing 500 of" in proc.stderr
-    assert_report_works_in_browser(page, demo / "reconstruction" / "fused.ply", views=5)
+    assert_report_works_in_browser(page, demo / "reconstruction" / "fused.ply", views=10)
