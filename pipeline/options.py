@@ -54,6 +54,7 @@ class ReconstructOptions:
     fuse: bool = True
     conf: float | None = option(None, "photometric threshold: keep confidence > this (default: the model's calibrated value, else 0.9)", FINITE)
     threads: int = option(0, "network and fusion threads (0: one per CPU)", NONNEG_INT)
+    report: bool = option(True, "write OUT/report.html: the cloud in 3D, each view's maps, the summary", cli=False)
 
     def __post_init__(self) -> None:
         check_options(self)
@@ -81,6 +82,7 @@ class DemoOptions:
     mix: str = option("demo", "object mix of the scene (none of them is seen in training at seeds >= 100000)", choices=sorted(MIXES))
     rig: str = option("arc", "camera rig: object-centred arc (DTU-like) or walk-through", choices=RIGS)
     overwrite: bool = option(False, "replace an earlier demo in the output folder")
+    report: bool = option(True, "write OUT/report.html", cli=False)
 
     def __post_init__(self) -> None:
         check_options(self)

@@ -26,6 +26,7 @@ from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.pipeline.fuse import FuseReport, fuse_result
 from pvamvs.pipeline.infer import SceneResult, infer_scene, write_summary
 from pvamvs.pipeline.options import ReconstructOptions
+from pvamvs.pipeline.report import ReportResult, write_report
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene import Scene
 from pvamvs.runtime.scene_loader import load_scene
@@ -41,6 +42,7 @@ class Reconstruction:
     fusion_options: FusionOptions | None = None
     summary: dict = field(default_factory=dict)
     seconds: float = 0.0
+    report: ReportResult | None = None
 
     @property
     def maps(self):
@@ -67,7 +69,8 @@ def reconstruct(
     progress: Progress | None = None,
 ) -> Reconstruction:
     """Every reference view at every level, ``OUT/fused.ply`` (unless
-    ``options.fuse`` is off) and ``OUT/summary.json``; the arrays are returned."""
+    ``options.fuse`` is off), ``OUT/summary.json`` and ``OUT/report.html`` (unless
+    ``options.report`` is off); the arrays are returned."""
     t0 = time.perf_counter()
     options = options or ReconstructOptions()
     if isinstance(model, (str, os.PathLike)):
@@ -89,5 +92,7 @@ def reconstruct(
             "options": dataclasses.asdict(fusion), "views": rec.fused.views,
         }
     rec.summary = write_summary(os.path.join(out_dir, "summary.json"), model, scene, result, extra)
+    if options.report:
+        rec.report = write_report(out_dir)
     rec.seconds = time.perf_counter() - t0
     return rec

@@ -29,6 +29,20 @@ def detect_format(root: str) -> str:
     raise InputError(root, "not a scene: expected images/+cams/+pair.txt (MVSNet), sparse/ (COLMAP) or *_par.txt (Middlebury)")
 
 
+def read_scene(root: str | os.PathLike, format: str | None = None) -> Scene:
+    """The views (images and cameras) and pairs as the scene's files give them, with no
+    depth ranges or view selection added (:func:`load_scene` adds those)."""
+    root = os.fspath(root)
+    fmt = format or detect_format(root)
+    reader = {"mvsnet": read_mvsnet_scene, "colmap": read_colmap_scene, "middlebury": read_middlebury_scene}.get(fmt)
+    if reader is None:
+        raise InputError(None, f"unknown scene format {fmt!r} (choose from {', '.join(FORMATS)})")
+    scene = reader(root)
+    if not scene.views:
+        raise InputError(root, "the scene has no views")
+    return scene
+
+
 def load_scene(
     root: str | os.PathLike,
     format: str | None = None,
@@ -43,14 +57,7 @@ def load_scene(
     ``need_depth_ranges`` (fusing existing maps), views the scene gives no range
     are left without one instead of refused.
     """
-    root = os.fspath(root)
-    fmt = format or detect_format(root)
-    reader = {"mvsnet": read_mvsnet_scene, "colmap": read_colmap_scene, "middlebury": read_middlebury_scene}.get(fmt)
-    if reader is None:
-        raise InputError(None, f"unknown scene format {fmt!r} (choose from {', '.join(FORMATS)})")
-    scene = reader(root)
-    if not scene.views:
-        raise InputError(root, "the scene has no views")
+    scene = read_scene(root, format)
     try:
         origins = assign_depth_ranges(scene, depth_range, bbox)
         scene.notes.append(f"depth ranges from {', '.join(sorted(set(origins.values())))}")
