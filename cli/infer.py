@@ -11,6 +11,7 @@ from pvamvs.core.errors import InputError
 from pvamvs.core.options import add_option_flags, options_from_args
 from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.fusion.mmp import MMPOptions
+from pvamvs.pipeline.cluster import ClusterOptions
 from pvamvs.pipeline.infer import InferOptions
 from pvamvs.pipeline.reconstruction import RUN_FUSION_FIELDS, RUN_MMP_FIELDS, ReconstructOptions
 from pvamvs.runtime.providers import PROVIDERS
@@ -32,6 +33,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_option_flags(f, FusionOptions, RUN_FUSION_FIELDS)
     add_option_flags(f, MMPOptions, RUN_MMP_FIELDS)
     add_option_flags(p, InferOptions, ["overwrite"])
+    c = p.add_argument_group("Ray cluster (pip install 'pvamvsnet[cluster]')")
+    c.add_argument(
+        "--ray", nargs="?", const="", metavar="ADDRESS",
+        help="spread the views over a Ray cluster: ADDRESS (host:port or ray://...), 'auto' (the running cluster), "
+        "'local' (start one here); bare --ray: ray.init's default. SCENE may then be a folder of scene folders (OUT/<scene>/...)",
+    )
+    add_option_flags(c, ClusterOptions, ["workers", "cpus_per_worker"])
     add_debug_flag(p)
     return p
 
@@ -58,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
         options = options_of(args)
     except ValueError as e:
         raise InputError(None, str(e)) from None
+    if args.ray is not None:
+        return run_cluster(args, options)
     scene = load_scene_from_args(args)
     model = DepthModel(args.onnx or bundled_model_path(), provider=args.provider, threads=args.threads)
     say(f"model {model.describe()}")
@@ -83,6 +93,66 @@ def run(args: argparse.Namespace) -> int:
             say(f"view {v.ref}: {v.note}")
     for ref, why in result.skipped.items():
         say(f"view {ref} skipped: {why}")
+    return 0
+
+
+def scene_folders(root: str) -> list[str]:
+    """``[root]`` when it is a scene, else its sub-folders that are scenes (sorted)."""
+    from pvamvs.runtime.scene_loader import detect_format
+
+    try:
+        detect_format(root)
+        return [root]
+    except InputError as first:
+        subs = sorted(os.path.join(root, d) for d in os.listdir(root) if os.path.isdir(os.path.join(root, d))) if os.path.isdir(root) else []
+        found = []
+        for d in subs:
+            try:
+                detect_format(d)
+                found.append(d)
+            except InputError:
+                pass
+        if not found:
+            raise first from None
+        return found
+
+
+def run_cluster(args: argparse.Namespace, options: ReconstructOptions) -> int:
+    """``--ray``: one scene, or every scene folder under SCENE, over Ray."""
+    from pvamvs.core.progress import Progress
+    from pvamvs.pipeline.cluster import reconstruct_on_ray
+    from pvamvs.runtime.bundled import bundled_model_path
+
+    try:
+        cluster = ClusterOptions(address=args.ray or None, workers=args.workers, cpus_per_worker=args.cpus_per_worker)
+    except ValueError as e:
+        raise InputError(None, str(e)) from None
+    folders = scene_folders(args.scene)
+    single = folders == [args.scene]
+    out = args.output or os.path.basename(os.path.normpath(args.scene)) + "-pva"
+    jobs = []
+    for folder in folders:
+        scene = load_scene_from_args(argparse.Namespace(**{**vars(args), "scene": folder}))
+        name = os.path.basename(os.path.normpath(folder))
+        jobs.append((name, scene, out if single else os.path.join(out, name)))
+        say(f"scene {folder}: {scene.format}, {len(scene.views)} views; " + "; ".join(scene.notes))
+    total = sum(len(s.reference_ids()) for _, s, _ in jobs)
+    run_ = reconstruct_on_ray(args.onnx or bundled_model_path(), jobs, options, cluster, args.provider, Progress(total), say)
+    views = 0
+    for name, _, out_dir in jobs:
+        rec = run_.scenes[name]
+        result, fused = rec.result, rec.fused
+        views += len(result.views)
+        for w in result.warnings:
+            say(f"{name}: warning: {w}")
+        cloud = f", fused {fused.points} points into {fused.path}" if fused is not None else ""
+        say(f"{name}: {len(result.views)} views, {len(result.resumed)} resumed from an earlier run, {len(result.skipped)} skipped{cloud}; wrote {out_dir}")
+    say(f"{len(jobs)} scene(s), {views} views in {run_.seconds:.1f} s on a cluster with {run_.resources}")
+    shares = ", ".join(
+        f"worker {w.index} ({w.node}, pid {'/'.join(map(str, w.pids))}) {w.views} views ({100 * w.views / max(views, 1):.0f}%), {w.fusions} fusions"
+        for w in run_.workers
+    )
+    say(f"{len(run_.workers)} workers ran: {shares}")
     return 0
 
 

@@ -190,17 +190,26 @@ def infer_view(
     return model.infer(imgs, cams, hyp), hyp
 
 
-def infer_scene(
-    model: DepthModel,
-    scene: Scene,
-    out_dir: str | os.PathLike,
-    options: InferOptions | None = None,
-    progress: Progress | None = None,
-) -> SceneResult:
-    """Run every reference view of ``scene`` at each pyramid level; write the
-    layout in the module docstring; return the maps too."""
-    options = options or InferOptions()
-    out_dir = os.fspath(out_dir)
+@dataclass
+class ScenePlan:
+    """What a run of one scene does: each reference's sources, the completion keys,
+    the views a previous identical run finished. Made by :func:`plan_scene`."""
+
+    out_dir: str
+    refs: list[int]
+    sources: dict[int, tuple[list[int], str]]  # ref -> (sources, note)
+    keys: dict[int, str]
+    done: set[int]
+    sampling: str
+    warnings: list[str]
+
+    def todo(self) -> list[int]:
+        """References still to run, in scene order."""
+        return [r for r in self.refs if self.sources[r][0] and r not in self.done]
+
+
+def plan_scene(model: DepthModel, scene: Scene, out_dir: str, options: InferOptions) -> ScenePlan:
+    """Choose sources, key every view, prepare OUT (folders, pair.txt); nothing is inferred."""
     sampling = options.depth_sampling or model.info.depth_sampling
     num_src = model.views - 1
     refs = scene.reference_ids()
@@ -220,40 +229,71 @@ def infer_scene(
     keys = {ref: view_key(model_sha, settings, scene, [ref] + plan[ref][0]) for ref in refs if plan[ref][0]}
     done = prepare_output(out_dir, keys, options)
     write_pair_file(os.path.join(out_dir, "pair.txt"), scored_pairs(scene))
-    result = SceneResult(out_dir, warnings=warnings)
-    result.resumed = sorted(done)
+    return ScenePlan(out_dir, refs, plan, keys, done, sampling, warnings)
+
+
+def run_view(
+    model: DepthModel, cache: ImageCache, plan: ScenePlan, ref: int, options: InferOptions, name: str = ""
+) -> tuple[ViewRecord, dict[int, tuple[np.ndarray, np.ndarray, Camera]]]:
+    """One reference view at every level: write its files atomically, then its
+    completion record; return its record and maps. The local loop and a cluster
+    worker both call this, so both write the same bytes."""
+    out_dir = plan.out_dir
+    sources, note = plan.sources[ref]
+    maps = {}
+    t0 = time.perf_counter()
+    for k in range(options.levels):
+        res, hyp = infer_view(model, cache, [ref] + sources, k, plan.sampling, options.interval_scale)
+        maps[k] = (res.depth, res.confidence, res.camera)
+        for folder in map_folders(out_dir, k, options.levels):
+            write_pfm(os.path.join(folder, "depth_est", f"{ref:08d}.pfm"), res.depth)
+            write_pfm(os.path.join(folder, "confidence", f"{ref:08d}.pfm"), res.confidence)
+            write_cam(os.path.join(folder, "cams", f"{ref:08d}_cam.txt"), res.camera, hyp)
+        if k == 0:
+            rng = (float(hyp[0]), float(hyp[-1]))
+            depth0, conf0 = res.depth, res.confidence
+    dt = time.perf_counter() - t0
+    if options.previews:
+        panel = preview_panel(cache.get(ref)[0], depth0, conf0, rng)
+        write_preview(os.path.join(out_dir, "preview", f"{ref:08d}.png"), panel)
+    mark_complete(out_dir, ref, plan.keys[ref], outputs_of(out_dir, ref, options))
+    return ViewRecord(ref, name or f"{ref:08d}", sources, dt, rng, note), maps
+
+
+def infer_scene(
+    model: DepthModel,
+    scene: Scene,
+    out_dir: str | os.PathLike,
+    options: InferOptions | None = None,
+    progress: Progress | None = None,
+) -> SceneResult:
+    """Run every reference view of ``scene`` at each pyramid level; write the
+    layout in the module docstring; return the maps too."""
+    options = options or InferOptions()
+    out_dir = os.fspath(out_dir)
+    plan = plan_scene(model, scene, out_dir, options)
+    refs = plan.refs
+    result = SceneResult(out_dir, warnings=plan.warnings)
+    result.resumed = sorted(plan.done)
     cache = ImageCache(scene, options.max_size)
     progress = progress or Progress(len(refs), enabled=False)
     for i, ref in enumerate(refs):
-        sources, note = plan[ref]
+        sources, note = plan.sources[ref]
         if not sources:
             result.skipped[ref] = note
             progress.step(f"view {ref} skipped")
             continue
-        if ref in done:
+        if ref in plan.done:
             for k, maps in load_done_view(out_dir, ref, options.levels).items():
                 result.maps.setdefault(k, {})[ref] = maps
             progress.step(f"view {ref} done before")
             continue
-        t0 = time.perf_counter()
-        for k in range(options.levels):
-            res, hyp = infer_view(model, cache, [ref] + sources, k, sampling, options.interval_scale)
-            result.maps.setdefault(k, {})[ref] = (res.depth, res.confidence, res.camera)
-            for folder in map_folders(out_dir, k, options.levels):
-                write_pfm(os.path.join(folder, "depth_est", f"{ref:08d}.pfm"), res.depth)
-                write_pfm(os.path.join(folder, "confidence", f"{ref:08d}.pfm"), res.confidence)
-                write_cam(os.path.join(folder, "cams", f"{ref:08d}_cam.txt"), res.camera, hyp)
-            if k == 0:
-                rng = (float(hyp[0]), float(hyp[-1]))
-                depth0, conf0 = res.depth, res.confidence
-        dt = time.perf_counter() - t0
-        if options.previews:
-            panel = preview_panel(cache.get(ref)[0], depth0, conf0, rng)
-            write_preview(os.path.join(out_dir, "preview", f"{ref:08d}.png"), panel)
-        mark_complete(out_dir, ref, keys[ref], outputs_of(out_dir, ref, options))
-        result.views.append(ViewRecord(ref, scene.view_name(ref), sources, dt, rng, note))
+        record, view_maps = run_view(model, cache, plan, ref, options, scene.view_name(ref))
+        for k, maps in view_maps.items():
+            result.maps.setdefault(k, {})[ref] = maps
+        result.views.append(record)
         progress.step(f"view {ref}")
-        upcoming = {v for r in refs[i + 1:] for v in [r] + plan[r][0]}
+        upcoming = {v for r in refs[i + 1:] for v in [r] + plan.sources[r][0]}
         cache.release(upcoming)
     return result
 

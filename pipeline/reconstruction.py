@@ -120,11 +120,16 @@ def reconstruct(
         t1 = time.perf_counter()
         rec.fused = fuse_result(result, scene, os.path.join(out_dir, "fused.ply"), fusion, mmp, options.infer.max_size)
         rec.fusion_options = fusion
-        extra["fusion"] = {
-            "points": rec.fused.points, "path": rec.fused.path, "seconds": time.perf_counter() - t1,
-            "mmp_replaced_pixels": rec.fused.mmp_replaced, "nonfinite_depths_dropped": rec.fused.nonfinite_dropped,
-            "options": dataclasses.asdict(fusion), "views": rec.fused.views,
-        }
+        extra["fusion"] = fusion_summary(rec.fused, fusion, time.perf_counter() - t1)
     rec.summary = write_summary(os.path.join(out_dir, "summary.json"), model, scene, result, extra)
     rec.seconds = time.perf_counter() - t0
     return rec
+
+
+def fusion_summary(fused: FuseReport, fusion: FusionOptions, seconds: float) -> dict:
+    """summary.json's ``fusion`` entry."""
+    return {
+        "points": fused.points, "path": fused.path, "seconds": seconds,
+        "mmp_replaced_pixels": fused.mmp_replaced, "nonfinite_depths_dropped": fused.nonfinite_dropped,
+        "options": dataclasses.asdict(fusion), "views": fused.views,
+    }
