@@ -76,7 +76,7 @@ def jobs(data: Path, out: Path):
 
 @pytest.fixture
 def local_ray():
-    tmp = tempfile.mkdtemp(prefix="r", dir="/tmp")
+    tmp = tempfile.mkdtemp(prefix="pvaray", dir="/tmp")
     ray.init(address="local", num_cpus=2, include_dashboard=False, _temp_dir=tmp, log_to_driver=False)
     try:
         yield
@@ -143,22 +143,36 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def processes_naming(text: str) -> list[int]:
-    found = []
+def processes_of(folder: str) -> list[int]:
+    """Processes whose command line names ``folder`` or that hold a file open under
+    it, and their descendants: one cluster's processes (Ray retitles its agents, so
+    the command line alone misses them)."""
+    parents: dict[int, int] = {}
+    own = set()
     for p in Path("/proc").iterdir():
-        if p.name.isdigit() and int(p.name) != os.getpid():
-            try:
-                if text.encode() in (p / "cmdline").read_bytes():
-                    found.append(int(p.name))
-            except OSError:
-                pass
-    return found
+        if not p.name.isdigit() or int(p.name) == os.getpid():
+            continue
+        pid = int(p.name)
+        try:
+            parents[pid] = int((p / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            if folder.encode() in (p / "cmdline").read_bytes():
+                own.add(pid)
+            elif any(os.readlink(fd).startswith(folder) for fd in (p / "fd").iterdir()):
+                own.add(pid)
+        except OSError:
+            pass
+    grew = True
+    while grew:
+        more = {pid for pid, parent in parents.items() if parent in own} - own
+        own |= more
+        grew = bool(more)
+    return sorted(own)
 
 
 @pytest.fixture(scope="module")
 def head_and_worker():
     """``ray start --head`` and a second ``ray start`` node on 127.0.0.1, 1 CPU each."""
-    tmp = tempfile.mkdtemp(prefix="r", dir="/tmp")
+    tmp = tempfile.mkdtemp(prefix="pvaray", dir="/tmp")
     port = free_port()
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     common = ["--num-cpus=1", "--node-ip-address=127.0.0.1", "--disable-usage-stats"]
@@ -168,7 +182,7 @@ def head_and_worker():
         yield f"127.0.0.1:{port}"
     finally:
         for _ in range(3):
-            pids = processes_naming(tmp)
+            pids = processes_of(tmp)
             for pid in pids:
                 try:
                     os.kill(pid, signal.SIGKILL)
