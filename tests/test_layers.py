@@ -79,3 +79,14 @@ def test_the_check_sees_a_wrong_way_import(tmp_path):
     g = tmp_path / "rel.py"
     g.write_text("from ..fusion import ply\n")
     assert imported_packages(g, "runtime") == {("fusion", 1)}
+
+
+def test_the_plain_commands_do_not_import_ray():
+    # Ray is the optional cluster extra: only ``pva-infer --ray`` imports it.
+    import subprocess
+    import sys
+
+    mods = "pvamvs.cli.infer, pvamvs.cli.fuse, pvamvs.pipeline.cluster, pvamvs.pipeline.reconstruction"
+    code = f"import sys, {mods}; assert 'ray' not in sys.modules; pvamvs.cli.infer.build_parser(); print('ok')"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.stdout.strip() == "ok", proc.stderr[-2000:]
