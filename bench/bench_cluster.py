@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -69,12 +70,14 @@ def main() -> int:
             subprocess.run(["pva-synth", "scene", str(scenes / f"s{i}"), "--seed", str(100200 + i), "--views", str(args.views),
                             "--size", args.size, "--depth-num", "192"], check=True, capture_output=True)
     flags = ["--levels", str(args.levels), "--no-preview"]
+    for old in ("plain", "ray1", "ray2"):
+        shutil.rmtree(work / old, ignore_errors=True)
     rows, walls = [], {}
     plain = work / "plain"
     walls["plain"] = sum(timed(["pva-infer", str(scenes / f"s{i}"), "-o", str(plain / f"s{i}"), *flags]) for i in range(args.scenes))
+    secs = {"plain": view_seconds(plain)}  # before the re-run below, whose summaries list no views
     rerun_plain = sum(timed(["pva-infer", str(scenes / f"s{i}"), "-o", str(plain / f"s{i}"), *flags]) for i in range(args.scenes))
     ref = {i: outputs(plain / f"s{i}") for i in range(args.scenes)}
-    secs = {"plain": view_seconds(plain)}
     same = {"plain": "-"}
     start = None
     for w in (1, 2):
@@ -82,9 +85,9 @@ def main() -> int:
         name = f"ray-{w}"
         cmd = ["pva-infer", "--ray", "local", "--workers", str(w), "--cpus-per-worker", str(max(1, args.cpus // w)), str(scenes), "-o", str(out), *flags]
         walls[name] = timed(cmd)
+        secs[name] = view_seconds(out)
         if w == 1:
             start = timed(cmd) - rerun_plain
-        secs[name] = view_seconds(out)
         same[name] = "yes" if all(outputs(out / f"s{i}") == ref[i] for i in range(args.scenes)) else "NO"
     views = args.scenes * args.views
     for name, wall in walls.items():
