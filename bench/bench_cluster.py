@@ -61,6 +61,7 @@ def main() -> int:
     p.add_argument("--size", default="640x480")
     p.add_argument("--levels", type=int, default=1, help="pyramid levels (1: the network alone per view, the overhead target)")
     p.add_argument("--cpus", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--repeat", type=int, default=1, help="interleaved rounds; medians are reported")
     p.add_argument("--keep", help="work folder to keep (default: a temporary one)")
     args = p.parse_args()
     work = Path(args.keep or tempfile.mkdtemp(prefix="bench-cluster-"))
@@ -70,32 +71,40 @@ def main() -> int:
             subprocess.run(["pva-synth", "scene", str(scenes / f"s{i}"), "--seed", str(100200 + i), "--views", str(args.views),
                             "--size", args.size, "--depth-num", "192"], check=True, capture_output=True)
     flags = ["--levels", str(args.levels), "--no-preview"]
-    for old in ("plain", "ray1", "ray2"):
-        shutil.rmtree(work / old, ignore_errors=True)
-    rows, walls = [], {}
-    plain = work / "plain"
-    walls["plain"] = sum(timed(["pva-infer", str(scenes / f"s{i}"), "-o", str(plain / f"s{i}"), *flags]) for i in range(args.scenes))
-    secs = {"plain": view_seconds(plain)}  # before the re-run below, whose summaries list no views
-    rerun_plain = sum(timed(["pva-infer", str(scenes / f"s{i}"), "-o", str(plain / f"s{i}"), *flags]) for i in range(args.scenes))
-    ref = {i: outputs(plain / f"s{i}") for i in range(args.scenes)}
+    rows: list[list[str]] = []
+    runs: dict[str, list[float]] = {"plain": [], "ray-1": [], "ray-2": []}
+    secs: dict[str, list[float]] = {k: [] for k in runs}
     same = {"plain": "-"}
-    start = None
-    for w in (1, 2):
-        out = work / f"ray{w}"
-        name = f"ray-{w}"
-        cmd = ["pva-infer", "--ray", "local", "--workers", str(w), "--cpus-per-worker", str(max(1, args.cpus // w)), str(scenes), "-o", str(out), *flags]
-        walls[name] = timed(cmd)
-        secs[name] = view_seconds(out)
-        if w == 1:
-            start = timed(cmd) - rerun_plain
-        same[name] = "yes" if all(outputs(out / f"s{i}") == ref[i] for i in range(args.scenes)) else "NO"
+    starts = []
+    plain = work / "plain"
+    for _ in range(args.repeat):  # interleaved, so that the configurations share the machine's load
+        for old in ("plain", "ray1", "ray2"):
+            shutil.rmtree(work / old, ignore_errors=True)
+        runs["plain"].append(sum(timed(["pva-infer", str(scenes / f"s{i}"), "-o", str(plain / f"s{i}"), *flags]) for i in range(args.scenes)))
+        secs["plain"] += view_seconds(plain)  # before the re-run below, whose summaries list no views
+        rerun_plain = sum(timed(["pva-infer", str(scenes / f"s{i}"), "-o", str(plain / f"s{i}"), *flags]) for i in range(args.scenes))
+        ref = {i: outputs(plain / f"s{i}") for i in range(args.scenes)}
+        for w in (1, 2):
+            out = work / f"ray{w}"
+            name = f"ray-{w}"
+            cmd = ["pva-infer", "--ray", "local", "--workers", str(w), "--cpus-per-worker", str(max(1, args.cpus // w)), str(scenes), "-o", str(out), *flags]
+            runs[name].append(timed(cmd))
+            secs[name] += view_seconds(out)
+            if w == 1:
+                starts.append(timed(cmd) - rerun_plain)
+            equal = all(outputs(out / f"s{i}") == ref[i] for i in range(args.scenes))
+            same[name] = "yes" if equal and same.get(name, "yes") == "yes" else "NO"
+    walls = {k: statistics.median(v) for k, v in runs.items()}
+    start = statistics.median(starts)
     views = args.scenes * args.views
     for name, wall in walls.items():
         rows.append([
             name, f"{wall:.1f}", f"{3600 * args.scenes / wall:.1f}", f"{statistics.median(secs[name]):.2f}",
             f"{(wall - walls['plain']) / views:+.2f}" if name != "plain" else "-", f"{wall / walls['plain']:.3f}", same[name],
         ])
-    print(f"{args.scenes} scenes x {args.views} views {args.size}, levels {args.levels}, bundled model, {args.cpus} CPUs; work folder {work}")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"{args.scenes} scenes x {args.views} views {args.size}, levels {args.levels}, bundled model, {args.cpus} CPUs, "
+          f"median of {args.repeat} interleaved rounds, load average at the end {load:.1f}; work folder {work}")
     print(fmt_table(["run", "wall s", "scenes/hour", "net s/view (median)", "overhead s/view vs plain", "x plain", "bytes equal"], rows))
     print(f"ray start (cluster + actor + model load, fixed per command): {start:.1f} s; "
           f"per-view overhead without it: {(walls['ray-1'] - walls['plain'] - start) / views:+.2f} s")
