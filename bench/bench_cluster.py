@@ -16,6 +16,24 @@ wall) / views, with the fixed part (cluster start, actor and model load) shown
 apart as ``ray start`` (the same ray-1 command re-run on its finished outputs, where
 every view is resumed and only fusion runs, minus the plain re-run of the same).
 Outputs of every Ray run are compared byte for byte with the plain run's.
+
+Measured 2026-12-17 on the 2-core machine while other jobs kept its load average at
+6-15 (so the wall times are dominated by that load, and the order of the runs in a
+round matters more than Ray does; one round each, levels 1, 640x480, N=5, D=192):
+
+    2 scenes x 5 views:  plain 212.4 s (33.9 scenes/h, 20.65 s/view)  ray-1 144.4 s (49.9/h, 12.20 s/view)  ray-2 116.9 s (61.6/h)
+    1 scene  x 5 views:  plain  79.9 s (45.1 scenes/h, 13.74 s/view)  ray-1  63.9 s (56.3/h,  8.40 s/view)  ray-2  49.0 s (73.5/h)
+    ray start (local cluster + actor + model load, per command): 11.6 s and 7.1 s; outputs byte-identical in every run
+
+Ray came out faster only because the plain run met more of the other jobs' load: the
+per-view network time differs as much between the two plain runs (20.6 vs 13.7 s) as
+between plain and Ray. What the numbers do bound: the per-view cost of going through
+Ray (a remote call returning a few hundred bytes; maps stay on disk) is below what this
+load lets one measure, and the fixed cost is the cluster start, 7-12 s per command here
+(with --ray ADDRESS on a running cluster only the actors' model load, ~1.5 s, remains).
+Unloaded (3.2 s/view network), a single 5-view scene would pay that fixed cost on ~16 s
+of work, more than the 10% target; it is amortised over a folder of scenes or a
+long-running cluster. Re-measure on a quiet machine with ``--repeat 3``.
 """
 from __future__ import annotations
 
