@@ -88,3 +88,15 @@ class DemoOptions:
         check_options(self)
         if min(self.size) < 64:
             raise ValueError(f"size must be at least 64x64, got {self.size[0]}x{self.size[1]}")
+
+
+@dataclass
+class ClusterOptions:
+    """Where and with how many workers ``pva-infer --ray`` runs."""
+
+    address: str | None = option(None, "Ray cluster: an address, 'auto' (a running cluster), 'local' (start one here), or None (ray.init's default)", cli=False)
+    workers: int = option(0, "Ray workers, each holding the model (0: as many as the cluster's GPUs, else CPUs / --cpus-per-worker)", NONNEG_INT)
+    cpus_per_worker: int = option(1, "CPUs each Ray worker asks for (its onnxruntime threads) when it runs on CPU", POSITIVE_INT)
+
+    def __post_init__(self) -> None:
+        check_options(self)
