@@ -43,6 +43,7 @@ class TorchDepthModel:
     def __init__(self, ckpt: str, views: int, depths: tuple[int, ...], threads: int):
         import torch
 
+        from pvamvs.core.digest import file_sha256
         from pvamvs.core.onnx_contract import ModelInfo
         from pvamvs.models.checkpoint import load_checkpoint
 
@@ -54,6 +55,10 @@ class TorchDepthModel:
         self.path = ckpt
         self.provider = "torch-eager"
         self.caches_features = False
+        self.sha256 = file_sha256(ckpt)
+
+    def describe(self) -> str:
+        return f"{self.path}: {self.info.arch} through torch eager"
 
     @property
     def views(self) -> int:
