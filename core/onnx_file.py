@@ -231,6 +231,8 @@ def inspect_onnx_file(path: str | os.PathLike) -> OnnxFileReport:
 
 
 def _check_location(path: str, folder: str, loc: str) -> None:
+    if "\0" in loc:
+        raise InputError(path, f"external data location {loc[:80]!r} is not a file name; refused")
     if not loc or os.path.isabs(loc) or loc.startswith(("/", "\\")) or ":" in loc or ".." in loc.replace("\\", "/").split("/"):
         raise InputError(path, f"external data location {loc[:80]!r} is outside the model's folder; refused")
     target = os.path.realpath(os.path.join(folder, loc))
