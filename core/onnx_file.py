@@ -13,6 +13,7 @@ from __future__ import annotations
 import mmap
 import os
 from dataclasses import dataclass, field
+from typing import Any, Iterator
 
 from pvamvs.core.errors import InputError
 
@@ -53,7 +54,7 @@ def _varint(buf, pos: int, end: int) -> tuple[int, int]:
         shift += 7
 
 
-def _fields(buf, start: int, end: int):
+def _fields(buf, start: int, end: int) -> Iterator[tuple[int, int, Any]]:
     """(field number, wire type, value or (offset, end) for length-delimited) of one message."""
     pos = start
     while pos < end:
@@ -110,7 +111,7 @@ class _Walker:
             if num == _M_OPSET:
                 self.opset(*v)
             elif num == _M_GRAPH and self.deep:
-                self.graph(*v, depth=0)
+                self.graph(v[0], v[1], depth=0)
             elif num == _M_FUNCTIONS:
                 self.function(*v)
 
@@ -130,7 +131,7 @@ class _Walker:
             elif num == _F_DOMAIN:
                 self.report.domains.add(_text(self.buf, v))
             elif num == _F_NODE and self.deep:
-                self.node(*v, depth=1)
+                self.node(v[0], v[1], depth=1)
 
     def graph(self, start: int, end: int, depth: int) -> None:
         if depth > _MAX_DEPTH:
@@ -139,7 +140,7 @@ class _Walker:
             if wire != 2:
                 continue
             if num == _G_NODE:
-                self.node(*v, depth=depth)
+                self.node(v[0], v[1], depth=depth)
             elif num == _G_INITIALIZER:
                 self.tensor(*v)
             elif num == _G_SPARSE_INITIALIZER:
@@ -158,7 +159,7 @@ class _Walker:
                     if anum in (_A_T, _A_TENSORS):
                         self.tensor(*av)
                     elif anum in (_A_G, _A_GRAPHS):
-                        self.graph(*av, depth=depth + 1)
+                        self.graph(av[0], av[1], depth=depth + 1)
                     elif anum in (_A_SPARSE, _A_SPARSES):
                         self.sparse(*av)
 

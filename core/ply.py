@@ -185,6 +185,7 @@ def read_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray | None]:
             for e in elements[:vi]:
                 if e.lists:
                     raise InputError(path, f"PLY element {e.name[:40]!r} before the vertices has a list property (unsupported)")
+            data: dict[str, np.ndarray] | np.ndarray
             if fmt == "ascii":
                 data = _ascii_vertices(path, f, offset, size, elements[:vi], vertex)
             else:
@@ -243,7 +244,7 @@ def _ascii_vertices(path: str, f, offset: int, size: int, before: list[_Element]
     if len(tokens) < skip + need:
         raise InputError(path, f"truncated PLY: {vertex.count} vertices declared, values for {max(len(tokens) - skip, 0) // max(per, 1)} found")
     values = tokens[skip: skip + need]
-    data = {}
+    data: dict[str, np.ndarray] = {}
     for i, (name, t) in enumerate(vertex.scalars):
         col = values[i::per]
         try:
