@@ -1,10 +1,27 @@
-"""Write-to-temporary-then-rename, so an interrupted run leaves no corrupt file."""
+"""Write-to-temporary-then-rename, so an interrupted run leaves no corrupt file.
+
+A write that runs out of room (``ENOSPC``: disk full, ``EDQUOT``: quota,
+``EFBIG``: file-size limit) raises ``InputError`` naming the file, with the
+temporary file removed: nothing half-written is left, and a rerun once there
+is room again resumes (the finished views are kept).
+"""
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from typing import Iterator
+
+from pvamvs.core.errors import InputError
+
+NO_ROOM = {errno.ENOSPC: "no space left on device", errno.EDQUOT: "disk quota exceeded", errno.EFBIG: "file too large (a file-size limit)"}
+
+
+def no_room_error(path: str, e: OSError) -> InputError | None:
+    """The InputError for a write that ran out of room, else None."""
+    why = NO_ROOM.get(e.errno or 0)
+    return InputError(path, f"cannot write: {why}; free some space and run again") if why else None
 
 
 @contextlib.contextmanager
@@ -12,13 +29,17 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     """Yield a temporary path beside ``path``; rename it over ``path`` on success.
 
     ``suffix`` keeps the extension for writers that choose the format by name
-    (OpenCV, trimesh). On error the temporary file is removed.
+    (OpenCV, trimesh). On error the temporary file is removed; running out of
+    room is an ``InputError`` naming ``path``.
     """
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     if suffix is None:
         suffix = os.path.splitext(path)[1]
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".part" + suffix, dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".part" + suffix, dir=folder)
+    except OSError as e:
+        raise (no_room_error(path, e) or e) from None
     os.close(fd)
     try:
         yield tmp
@@ -28,9 +49,11 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(OSError):
             os.remove(tmp)
+        if isinstance(e, OSError) and (err := no_room_error(path, e)) is not None:
+            raise err from None
         raise
 
 

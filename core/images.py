@@ -1,6 +1,14 @@
-"""Image loading: any 8/16-bit grey, RGB or RGBA file -> float32 RGB in [0, 1]."""
+"""Image loading: any 8/16-bit grey, RGB or RGBA file -> float32 RGB in [0, 1].
+
+A PNG or JPEG whose header declares more than ``max_image_pixels()`` pixels
+(default 2**28, about 16k x 16k; env ``PVA_MAX_IMAGE_PIXELS``) is refused before
+its pixels are decoded: a few hundred bytes can declare an image that would take
+tens of gigabytes (a decompression bomb). Other formats rely on OpenCV's own cap
+(2**30 pixels) and are checked after decoding.
+"""
 from __future__ import annotations
 
+import io
 import os
 
 import cv2
@@ -8,10 +16,42 @@ import numpy as np
 
 from pvamvs.core.errors import InputError
 
+MAX_PIXELS_ENV = "PVA_MAX_IMAGE_PIXELS"
+DEFAULT_MAX_PIXELS = 1 << 28
+
+
+def max_image_pixels() -> int:
+    """The largest width x height accepted (``PVA_MAX_IMAGE_PIXELS``, default 2**28)."""
+    text = os.environ.get(MAX_PIXELS_ENV, "").strip()
+    if not text:
+        return DEFAULT_MAX_PIXELS
+    try:
+        value = int(float(text))
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise InputError(None, f"{MAX_PIXELS_ENV} must be a positive number of pixels, got {text[:40]!r}")
+    return value
+
+
+def check_image_size(path: str, width: int, height: int, decoded: bool = False) -> None:
+    """InputError when a declared (or, ``decoded``, a decoded) size is empty or
+    over :func:`max_image_pixels`."""
+    limit = max_image_pixels()
+    what = "image is" if decoded else "image header declares"
+    if width <= 0 or height <= 0:
+        raise InputError(path, f"{what} an empty size {width}x{height}")
+    if width * height > limit:
+        raise InputError(
+            path,
+            f"{what} {width}x{height} pixels ({width * height:,}), over the limit of {limit:,} ({MAX_PIXELS_ENV})"
+            + ("" if decoded else "; refused before decoding"),
+        )
+
 
 def image_size(path: str | os.PathLike) -> tuple[int, int]:
     """(width, height) from a PNG or JPEG header without decoding the pixels;
-    other formats are decoded."""
+    other formats are decoded. InputError for a size over the limit."""
     path = os.fspath(path)
     try:
         with open(path, "rb") as f:
@@ -22,7 +62,13 @@ def image_size(path: str | os.PathLike) -> tuple[int, int]:
     if size is None:
         h, w = load_image(path).shape[:2]
         return w, h
+    check_image_size(path, *size)
     return size
+
+
+def _declared_size(data: bytes) -> tuple[int, int] | None:
+    head = data[: 1 << 16]
+    return _png_size(head) or _jpeg_size(io.BytesIO(data), head)
 
 
 def _png_size(head: bytes) -> tuple[int, int] | None:
@@ -57,12 +103,19 @@ def _jpeg_size(f, head: bytes) -> tuple[int, int] | None:
 def load_image(path: str | os.PathLike) -> np.ndarray:
     """[H,W,3] float32 RGB in [0,1] (uint8 / 255, uint16 / 65535)."""
     path = os.fspath(path)
-    data = np.fromfile(path, dtype=np.uint8) if os.path.isfile(path) else None
+    try:
+        data = np.fromfile(path, dtype=np.uint8) if os.path.isfile(path) else None
+    except OSError as e:
+        raise InputError(path, f"cannot read image ({e.strerror})") from None
     if data is None:
         raise InputError(path, "no such image file")
+    declared = _declared_size(data.tobytes())
+    if declared is not None:
+        check_image_size(path, *declared)
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if img is None:
         raise InputError(path, "cannot decode image (corrupt, truncated or unsupported format)")
+    check_image_size(path, img.shape[1], img.shape[0], decoded=True)
     if img.dtype == np.uint8:
         scale = 255.0
     elif img.dtype == np.uint16:

@@ -80,7 +80,7 @@ def write_ply(
     with atomic_path(path, suffix=".ply") as tmp:
         with open(tmp, "wb") as f:
             f.write(header)
-            body.tofile(f)
+            f.write(body.view(np.uint8).data)  # not tofile(): its errors carry no errno
 
 
 class _Element:

@@ -79,6 +79,11 @@ def create_session(ort: Any, path: str, model_sha256: str, options: Any, provide
             os.replace(tmp, cached)
             return session, "optimised, cached"
         return session, "optimised"
+    except Exception:
+        # Saving the optimised graph may be what failed (a full disk, a file-size
+        # limit): try once without the cache; a bad model fails here again.
+        _remove(tmp)
+        return ort.InferenceSession(path, options, providers=providers), "optimised"
     finally:
         _remove(tmp)
 
