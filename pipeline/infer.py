@@ -30,7 +30,15 @@ from pvamvs.core.options import POSITIVE, POSITIVE_INT, Rule, check_options, opt
 from pvamvs.core.pfm import read_pfm, write_pfm
 from pvamvs.core.progress import Progress
 from pvamvs.pipeline.preview import preview_panel, write_preview
-from pvamvs.pipeline.resume import MARKER, is_complete, is_pva_output, mark_complete, remove_partials, view_key
+from pvamvs.pipeline.resume import (
+    MARKER,
+    check_output_folder,
+    is_complete,
+    locked_output,
+    mark_complete,
+    remove_partials,
+    view_key,
+)
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.pyramid import base_image, level_image, resize_to
 from pvamvs.runtime.scene import Scene
@@ -103,14 +111,12 @@ def outputs_of(out_dir: str, ref: int, options: "InferOptions") -> list[str]:
 
 def prepare_output(out_dir: str, keys: dict[int, str], options: InferOptions) -> set[int]:
     """Create the folders; return the views a previous identical run completed.
+    The caller holds the folder's lock (this removes other runs' temporary files).
 
     Refuses (without --overwrite) a non-empty folder pva-infer did not make, and
     outputs that a run with another model or other parameters made.
     """
-    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
-        raise InputError(out_dir, "output path exists and is not a folder")
-    if os.path.isdir(out_dir) and os.listdir(out_dir) and not is_pva_output(out_dir) and not options.overwrite:
-        raise InputError(out_dir, "output folder is not empty and was not made by pva-infer; pass --overwrite to write into it")
+    check_output_folder(out_dir, options.overwrite)
     subs = ["depth_est", "confidence", "cams"]
     try:
         for k in range(options.levels):
@@ -198,9 +204,18 @@ def infer_scene(
     progress: Progress | None = None,
 ) -> SceneResult:
     """Run every reference view of ``scene`` at each pyramid level; write the
-    layout in the module docstring; return the maps too."""
+    layout in the module docstring; return the maps too.
+
+    Holds the output folder's lock (:func:`pipeline.resume.locked_output`)
+    throughout; refuses, before writing anything, a scene whose largest view
+    would not fit in memory (:mod:`runtime.memory`)."""
     options = options or InferOptions()
     out_dir = os.fspath(out_dir)
+    with locked_output(out_dir, options.overwrite):
+        return _infer_scene(model, scene, out_dir, options, progress)
+
+
+def _infer_scene(model: DepthModel, scene: Scene, out_dir: str, options: InferOptions, progress: Progress | None) -> SceneResult:
     sampling = options.depth_sampling or model.info.depth_sampling
     num_src = model.views - 1
     refs = scene.reference_ids()

@@ -28,6 +28,7 @@ from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.fusion.mmp import MMPOptions
 from pvamvs.pipeline.fuse import FuseReport, fuse_result
 from pvamvs.pipeline.infer import InferOptions, SceneResult, infer_scene, write_summary
+from pvamvs.pipeline.resume import locked_output
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene import Scene
 from pvamvs.runtime.scene_loader import load_scene
@@ -112,6 +113,13 @@ def reconstruct(
     if isinstance(scene, (str, os.PathLike)):
         scene = load_scene(scene)
     out_dir = os.fspath(out_dir)
+    with locked_output(out_dir, options.infer.overwrite):  # through fusion and the summary
+        rec = _reconstruct(model, scene, out_dir, options, progress)
+    rec.seconds = time.perf_counter() - t0
+    return rec
+
+
+def _reconstruct(model: DepthModel, scene: Scene, out_dir: str, options: ReconstructOptions, progress: Progress | None) -> Reconstruction:
     result = infer_scene(model, scene, out_dir, options.infer, progress)
     rec = Reconstruction(result)
     extra = {}
@@ -126,5 +134,4 @@ def reconstruct(
             "options": dataclasses.asdict(fusion), "views": rec.fused.views,
         }
     rec.summary = write_summary(os.path.join(out_dir, "summary.json"), model, scene, result, extra)
-    rec.seconds = time.perf_counter() - t0
     return rec

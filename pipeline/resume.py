@@ -6,18 +6,37 @@ source list, cameras and image files) and the files with their sizes. A rerun
 with the same key skips the view; outputs without a matching record belong to
 someone else (another model or other parameters, or the user) and are only
 replaced with ``--overwrite``.
+
+One run at a time: a run holds an advisory lock (``flock``) on ``OUT/.pva/lock``
+from before it touches the folder until its summary is written; the file holds
+its pid. A second run on the same folder, from another process or another
+thread, stops at once with an ``InputError`` naming the folder and that pid.
+The lock goes with the process (a killed run leaves nothing to clean up). On a
+system without ``fcntl`` (Windows) there is no lock.
 """
 from __future__ import annotations
 
+import contextlib
 import glob
 import hashlib
 import json
 import os
+import threading
+from typing import Iterator
 
 from pvamvs.core.atomic import write_bytes_atomic
+from pvamvs.core.errors import InputError
 from pvamvs.runtime.scene import Scene
 
+try:
+    import fcntl
+except ImportError:  # Windows
+    fcntl = None  # type: ignore[assignment]
+
 MARKER = ".pva"
+LOCK_FILE = "lock"
+_held: dict[str, tuple[int, int]] = {}  # folder -> (thread holding its lock, nesting depth)
+_held_guard = threading.Lock()
 
 
 def view_key(model_sha: str, settings: dict, scene: Scene, ids: list[int]) -> str:
@@ -78,3 +97,74 @@ def remove_partials(out_dir: str) -> int:
         except OSError:
             pass
     return n
+
+
+def check_output_folder(out_dir: str, overwrite: bool) -> None:
+    """Refuse a path that is not a folder, and (without ``overwrite``) a non-empty
+    folder pva-infer did not make."""
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise InputError(out_dir, "output path exists and is not a folder")
+    if os.path.isdir(out_dir) and os.listdir(out_dir) and not is_pva_output(out_dir) and not overwrite:
+        raise InputError(out_dir, "output folder is not empty and was not made by pva-infer; pass --overwrite to write into it")
+
+
+@contextlib.contextmanager
+def locked_output(out_dir: str | os.PathLike, overwrite: bool = False) -> Iterator[None]:
+    """Hold ``OUT/.pva/lock`` for the block (see the module docstring); nested
+    use by the thread holding it is free."""
+    out_dir = os.fspath(out_dir)
+    check_output_folder(out_dir, overwrite)
+    try:
+        os.makedirs(os.path.join(out_dir, MARKER), exist_ok=True)
+    except OSError as e:
+        raise InputError(out_dir, f"cannot create output folder ({e.strerror or e})") from None
+    key = os.path.realpath(out_dir)
+    me = threading.get_ident()
+    with _held_guard:
+        owner, depth = _held.get(key, (None, 0))
+        if owner == me:
+            _held[key] = (me, depth + 1)
+            nested = True
+        else:
+            nested = False
+    if nested:
+        try:
+            yield
+        finally:
+            with _held_guard:
+                _held[key] = (me, _held[key][1] - 1)
+        return
+    fd = _lock(out_dir)
+    with _held_guard:
+        _held[key] = (me, 1)
+    try:
+        yield
+    finally:
+        with _held_guard:
+            _held.pop(key, None)
+        if fd is not None:
+            os.close(fd)  # releases the flock
+
+
+def _lock(out_dir: str) -> int | None:
+    if fcntl is None:
+        return None
+    path = os.path.join(out_dir, MARKER, LOCK_FILE)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as e:
+        raise InputError(out_dir, f"cannot create the lock file {MARKER}/{LOCK_FILE} ({e.strerror or e})") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+        os.close(fd)
+        raise InputError(
+            out_dir, f"output folder is in use by another run (pid {holder[:12]}); wait for it to finish or choose another output folder"
+        ) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    except OSError:
+        pass  # the lock holds without the pid
+    return fd
