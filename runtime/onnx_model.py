@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -53,6 +54,13 @@ class DepthModel:
     results agree with uncached runs to float rounding (~1e-6: the cached
     values are the graph's own, computed in another batch).
     ``feature_cache=0`` turns this off.
+
+    One model may serve several threads at once: onnxruntime's ``run`` is
+    thread-safe and the feature cache is guarded by a lock held only while it is
+    read or updated (never during a graph call). A thread's result does not
+    depend on the others: its images' features come from the cache only when
+    that very image was seen before, in any thread (the ~1e-6 difference above).
+    :meth:`clear_feature_cache` drops the cached features (e.g. between scenes).
     """
 
     def __init__(self, path: str | os.PathLike, provider: str = "auto", threads: int = 0, feature_cache: int = 32, cache_dir: str | None = USE_DEFAULT):
@@ -97,6 +105,7 @@ class DepthModel:
         )
         self.feature_cache_size = feature_cache
         self._features: OrderedDict[bytes, np.ndarray] = OrderedDict()
+        self._features_lock = threading.Lock()
         self.feature_stats = {"computed": 0, "reused": 0}
         self.load_seconds = time.perf_counter() - t0
 
@@ -121,34 +130,44 @@ class DepthModel:
         depth, conf = self.session.run(list(OUTPUTS), feeds)
         return depth, conf
 
+    def clear_feature_cache(self) -> None:
+        """Forget every cached feature map (memory back; results unchanged)."""
+        with self._features_lock:
+            self._features.clear()
+
     def _run_cached(self, batch: np.ndarray, rot: np.ndarray, trans: np.ndarray, depth_values: np.ndarray, images: list[np.ndarray]):
         """:meth:`run` for one reference, feeding back the features of images seen before."""
         keys = [_image_key(im) for im in images]
-        given = np.array([k in self._features for k in keys])
         feeds = {
             "images": np.ascontiguousarray(batch, dtype=np.float32),
             "src_rot": np.ascontiguousarray(rot, dtype=np.float32),
             "src_trans": np.ascontiguousarray(trans, dtype=np.float32),
             "depth_values": np.ascontiguousarray(depth_values, dtype=np.float32),
         }
+        h, w = batch.shape[-2] // FEATURE_STRIDE, batch.shape[-1] // FEATURE_STRIDE
+        with self._features_lock:  # lookup and copy out together: another thread may evict
+            found = {k: self._features[k] for k in keys if k in self._features and self._features[k].shape[-2:] == (h, w)}
+            for k in found:
+                self._features.move_to_end(k)
+        given = np.array([k in found for k in keys])
         if given.any():
-            shape = next(self._features[k].shape for k, g in zip(keys, given) if g)
+            shape = next(iter(found.values())).shape
             cached = np.zeros((1, len(keys), *shape), dtype=np.float32)
-            for i, (k, g) in enumerate(zip(keys, given)):
-                if g:
-                    cached[0, i] = self._features[k]
-                    self._features.move_to_end(k)
+            for i, k in enumerate(keys):
+                if k in found:
+                    cached[0, i] = found[k]
             feeds[CACHED_FEATURES] = cached
             feeds[FEATURE_GIVEN] = given
         depth, conf, feats = self.session.run([*OUTPUTS, FEATURES], feeds)
-        for i, (k, g) in enumerate(zip(keys, given)):
-            if not g:
-                self._features[k] = feats[0, i].copy()
-                self._features.move_to_end(k)
-        while len(self._features) > self.feature_cache_size:
-            self._features.popitem(last=False)
-        self.feature_stats["reused"] += int(given.sum())
-        self.feature_stats["computed"] += int((~given).sum())
+        with self._features_lock:
+            for i, (k, g) in enumerate(zip(keys, given)):
+                if not g:
+                    self._features[k] = feats[0, i].copy()
+                    self._features.move_to_end(k)
+            while len(self._features) > self.feature_cache_size:
+                self._features.popitem(last=False)
+            self.feature_stats["reused"] += int(given.sum())
+            self.feature_stats["computed"] += int((~given).sum())
         return depth, conf
 
     def infer(self, images: list[np.ndarray], cameras: list[Camera], depth_values: np.ndarray) -> DepthResult:
