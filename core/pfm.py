@@ -55,6 +55,8 @@ def encode_pfm(image: np.ndarray) -> bytes:
     else:
         raise ValueError(f"PFM holds [H,W] or [H,W,3] arrays, got shape {image.shape}")
     h, w = image.shape[:2]
+    if h == 0 or w == 0:
+        raise ValueError(f"PFM cannot hold an empty {w}x{h} image (its reader refuses one)")
     header = kind + b"\n" + f"{w} {h}\n".encode() + b"-1.000000\n"
     return header + np.flipud(image).astype("<f4").tobytes()
 
