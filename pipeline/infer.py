@@ -25,6 +25,7 @@ from pvamvs.core.atomic import write_bytes_atomic
 from pvamvs.core.camera import Camera
 from pvamvs.core.errors import InputError
 from pvamvs.core.hypotheses import depth_hypotheses
+from pvamvs.core.images import image_size
 from pvamvs.core.mvsnet_files import read_cam_file, write_cam, write_pair_file
 from pvamvs.core.options import POSITIVE, POSITIVE_INT, Rule, check_options, option
 from pvamvs.core.pfm import read_pfm, write_pfm
@@ -39,8 +40,9 @@ from pvamvs.pipeline.resume import (
     remove_partials,
     view_key,
 )
+from pvamvs.runtime.memory import RunShape, available_bytes, gib, run_bytes
 from pvamvs.runtime.onnx_model import DepthModel
-from pvamvs.runtime.pyramid import base_image, level_image, resize_to
+from pvamvs.runtime.pyramid import base_image, capped_size, level_image, level_size, resize_to
 from pvamvs.runtime.scene import Scene
 
 
@@ -211,8 +213,54 @@ def infer_scene(
     would not fit in memory (:mod:`runtime.memory`)."""
     options = options or InferOptions()
     out_dir = os.fspath(out_dir)
+    check_memory(model, scene, options)
     with locked_output(out_dir, options.overwrite):
         return _infer_scene(model, scene, out_dir, options, progress)
+
+
+def run_shape(model: DepthModel, scene: Scene, levels: int, max_size: int | None) -> RunShape | None:
+    """What the run's memory depends on (:mod:`runtime.memory`), from the image
+    headers; None for a scene with nothing to run."""
+    refs = [r for r in scene.reference_ids() if scene.pairs[r]]
+    if not refs:
+        return None
+    used = set(refs) | {s for r in refs for s in select_sources(scene.pairs[r], model.views - 1)[0]}
+    sizes = {v: scene.views[v].camera.size or image_size(scene.views[v].image_path) for v in used}
+    capped = {v: capped_size(*sizes[v], max_size) for v in used}
+    net = max((level_size(*capped[r], 0) for r in refs), key=lambda wh: wh[0] * wh[1])
+    return RunShape(
+        width=net[0], height=net[1], views=model.views, depth=model.info.depth_at(0), levels=levels,
+        scene_views=len(used), source_pixels=max(w * h for w, h in sizes.values()),
+        base_pixels=max(w * h for w, h in capped.values()), format=model.info.format,
+        feature_cache=model.feature_cache_size if model.caches_features else 0, arch=model.info.arch,
+    )
+
+
+def check_memory(model: DepthModel, scene: Scene, options: InferOptions) -> None:
+    """Refuse, before anything is written, a run whose estimated peak does not fit
+    in the memory the process may still take; the message names the largest
+    ``--max-size`` (a multiple of 32) that fits."""
+    have, where = available_bytes()
+    if have is None:
+        return
+    shape = run_shape(model, scene, options.levels, options.max_size)
+    if shape is None or (need := run_bytes(shape)) <= have:
+        return
+    longest = max(max(scene.views[v].camera.size or image_size(scene.views[v].image_path)) for v in scene.views)
+    if options.max_size:
+        longest = min(longest, options.max_size)
+    fits = None
+    lo, hi = 1, longest // 32  # multiples of 32: largest k with run_bytes(k * 32) <= have
+    while lo <= hi:
+        mid = (lo + hi) // 2
+        trial = run_shape(model, scene, options.levels, mid * 32)
+        if trial is not None and run_bytes(trial) <= have:
+            fits, lo = mid * 32, mid + 1
+        else:
+            hi = mid - 1
+    what = f"a view at {shape.width}x{shape.height} (N={shape.views}, D={shape.depth}) needs about {gib(need)}, {gib(have)} is free ({where})"
+    hint = f"--max-size {fits} fits" if fits else "it does not fit even at --max-size 32"
+    raise InputError(scene.root, f"not enough memory: {what}; {hint}")
 
 
 def _infer_scene(model: DepthModel, scene: Scene, out_dir: str, options: InferOptions, progress: Progress | None) -> SceneResult:

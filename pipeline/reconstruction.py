@@ -27,7 +27,7 @@ from pvamvs.core.progress import Progress
 from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.fusion.mmp import MMPOptions
 from pvamvs.pipeline.fuse import FuseReport, fuse_result
-from pvamvs.pipeline.infer import InferOptions, SceneResult, infer_scene, write_summary
+from pvamvs.pipeline.infer import InferOptions, SceneResult, check_memory, infer_scene, write_summary
 from pvamvs.pipeline.resume import locked_output
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene import Scene
@@ -113,6 +113,7 @@ def reconstruct(
     if isinstance(scene, (str, os.PathLike)):
         scene = load_scene(scene)
     out_dir = os.fspath(out_dir)
+    check_memory(model, scene, options.infer)  # before the folder is touched
     with locked_output(out_dir, options.infer.overwrite):  # through fusion and the summary
         rec = _reconstruct(model, scene, out_dir, options, progress)
     rec.seconds = time.perf_counter() - t0

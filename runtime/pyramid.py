@@ -31,12 +31,19 @@ def base_image(view: View, max_size: int | None = None) -> tuple[np.ndarray, Cam
     if view.distortion is not None:
         # Keep K: the undistorted image is the pinhole image of the same camera.
         img = cv2.undistort(img, cam.K, np.asarray(view.distortion, dtype=np.float64))
-    if max_size and max(h, w) > max_size:
-        s = max_size / max(h, w)
-        nw, nh = max(1, int(round(w * s))), max(1, int(round(h * s)))
+    nw, nh = capped_size(w, h, max_size)
+    if (nw, nh) != (w, h):
         img = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA)
         cam = cam.scaled(nw / w, nh / h)
     return img, cam
+
+
+def capped_size(width: int, height: int, max_size: int | None) -> tuple[int, int]:
+    """The size a width x height image is brought to by ``max_size`` (its longest side)."""
+    if max_size and max(height, width) > max_size:
+        s = max_size / max(height, width)
+        return max(1, int(round(width * s))), max(1, int(round(height * s)))
+    return width, height
 
 
 def level_size(width: int, height: int, level: int, factor: float = 2.0) -> tuple[int, int]:

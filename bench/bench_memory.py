@@ -1,0 +1,107 @@
+"""Peak memory of one reference view: the runtime's estimate (runtime.memory) against
+the measured peak RSS, per model and size.
+
+    python bench/bench_memory.py                                  # bundled model (N=5, D=192), 3 sizes
+    python bench/bench_memory.py --va7                            # + VA-MVSNet exported with N=7, D=192 (torch)
+    python bench/bench_memory.py --sizes 320x256,640x480 --onnx M.onnx
+
+Each measurement is its own process (``--worker``): it loads the model (the
+optimised graph from the user cache, as a second run does), notes its RSS
+(what ``pva-infer``'s check starts from), runs ``DepthModel.infer`` once on N
+random images at the size with D hypotheses, and reports its peak RSS
+(``ru_maxrss``). The estimate is that RSS plus ``runtime.memory.run_bytes`` for
+a one-view run; the table gives both and the error. 1600x1184 takes several
+minutes per view on a 2-core CPU (run it with ``nice`` in the background).
+``--va7`` exports ``../shared``'s released VA-MVSNet with N=7, D=192 first
+(bench/common.py export_model; needs torch) into ``--work``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import CHECKPOINTS, export_model, fmt_table, run_worker  # noqa: E402
+
+
+def rss_mib() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def worker(args) -> None:
+    from pvamvs.core.camera import Camera
+    from pvamvs.runtime.memory import RunShape, run_bytes
+    from pvamvs.runtime.onnx_model import DepthModel
+
+    w, h = (int(v) for v in args.worker.split("x"))
+    model = DepthModel(args.onnx[0], threads=args.threads)
+    loaded = rss_mib()
+    n, d = model.views, model.info.depth_at(0)
+    shape = RunShape(w, h, n, d, levels=1, scene_views=n, source_pixels=w * h, base_pixels=w * h, format=model.info.format,
+                     feature_cache=model.feature_cache_size if model.caches_features else 0, arch=model.info.arch)
+    estimate = loaded + run_bytes(shape) / 2**20
+    rng = np.random.default_rng(0)
+    K = np.array([[0.9 * w, 0, w / 2], [0, 0.9 * w, h / 2], [0, 0, 1.0]])
+    cams = []
+    for i in range(n):
+        E = np.eye(4)
+        E[0, 3] = -0.05 * i
+        cams.append(Camera(K, E, 1.0, 0.01, d))
+    images = [rng.random((h, w, 3), dtype=np.float32) for _ in range(n)]
+    t0 = time.perf_counter()
+    model.infer(images, cams, np.linspace(1.0, 3.0, d, dtype=np.float32))
+    seconds = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps({"size": args.worker, "views": n, "depth": d, "graph": model.graph_source, "loaded_mib": loaded,
+                      "estimate_mib": estimate, "peak_mib": peak, "seconds": seconds}))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--onnx", action="append", help="model(s) to measure (default: the bundled model)")
+    p.add_argument("--va7", action="store_true", help="also VA-MVSNet exported with N=7, D=192 (torch, ../shared)")
+    p.add_argument("--sizes", default="320x256,640x480,1600x1184")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--work", default=os.path.join(os.path.expanduser("~"), ".cache", "pvamvsnet", "bench"))
+    p.add_argument("--json", help="append each measurement to this file (JSON lines)")
+    p.add_argument("--worker", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.worker:
+        return worker(args)
+    from pvamvs.runtime.bundled import bundled_model_path
+
+    models = args.onnx or [bundled_model_path()]
+    if args.va7:
+        os.makedirs(args.work, exist_ok=True)
+        va7 = os.path.join(args.work, "vamvsnet_n7_d192.onnx")
+        if not os.path.isfile(va7):
+            export_model(CHECKPOINTS["vamvsnet"], 7, 192, va7, "planes")
+        models.append(va7)
+    rows = []
+    for model in models:
+        run_worker(__file__, ["--worker", "64x64", "--onnx", model, "--threads", str(args.threads)])  # the graph into the cache
+        for size in args.sizes.split(","):
+            r = run_worker(__file__, ["--worker", size, "--onnx", model, "--threads", str(args.threads)])
+            if "error" in r:
+                rows.append([os.path.basename(model), size, "-", "-", "-", "-", r["error"][:60]])
+                continue
+            if args.json:
+                with open(args.json, "a") as f:
+                    f.write(json.dumps({"model": os.path.basename(model), **r}) + "\n")
+            err = (r["estimate_mib"] - r["peak_mib"]) / r["peak_mib"]
+            rows.append([os.path.basename(model), size, f"N={r['views']}, D={r['depth']}", f"{r['estimate_mib']:.0f}",
+                         f"{r['peak_mib']:.0f}", f"{100 * err:+.1f}%", f"{r['seconds']:.1f}"])
+            print(fmt_table(["model", "size", "N, D", "estimate MiB", "peak RSS MiB", "error", "s/view"], rows[-1:]), flush=True)
+    print()
+    print(fmt_table(["model", "size", "N, D", "estimate MiB", "peak RSS MiB", "error", "s/view"], rows))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,84 @@
+"""A long-lived DepthModel: many infer calls on rotating scenes, RSS along the way.
+
+    python bench/bench_soak.py                      # 1,000 calls, bundled model, 64x64, 10 scenes
+    python bench/bench_soak.py --calls 5000 --size 96x64 --scenes 25 --threads 1
+
+Each scene is N random images with their cameras and D hypotheses; calls cycle
+through the scenes (so the feature cache sees each image again after
+``--scenes`` calls and must evict). Prints RSS (``/proc/self/statm``) after the
+warm-up (``--warmup`` calls, 50) and every ``--every`` calls, then the growth
+after the warm-up; with ``--clear-every K`` the feature cache is cleared every
+K calls (what an application does between jobs). Nothing is asserted; the test
+``tests/test_embedding.py`` runs a 200-call version and asserts < 5%.
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import os
+import time
+
+import numpy as np
+
+
+def rss_mib() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def make_scene(seed: int, n: int, w: int, h: int, d: int):
+    from pvamvs.core.camera import Camera
+
+    rng = np.random.default_rng(seed)
+    images = [rng.random((h, w, 3), dtype=np.float32) for _ in range(n)]
+    K = np.array([[0.9 * w, 0, w / 2], [0, 0.9 * w, h / 2], [0, 0, 1.0]])
+    cams = []
+    for i in range(n):
+        E = np.eye(4)
+        E[0, 3] = -0.05 * i
+        cams.append(Camera(K, E, 1.0, 0.01, d))
+    return images, cams, np.linspace(1.0, 2.0 + 0.01 * seed, d, dtype=np.float32)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--onnx", help="model (default: the bundled model)")
+    p.add_argument("--calls", type=int, default=1000)
+    p.add_argument("--warmup", type=int, default=50)
+    p.add_argument("--every", type=int, default=100)
+    p.add_argument("--size", default="64x64")
+    p.add_argument("--scenes", type=int, default=10)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--clear-every", type=int, default=0)
+    args = p.parse_args()
+    from pvamvs.runtime.bundled import bundled_model_path
+    from pvamvs.runtime.onnx_model import DepthModel
+
+    w, h = (int(v) for v in args.size.split("x"))
+    model = DepthModel(args.onnx or bundled_model_path(), threads=args.threads)
+    scenes = [make_scene(1000 + k, model.views, w, h, model.info.depth_at(0)) for k in range(args.scenes)]
+    print(f"model {model.describe()}")
+    print(f"{args.calls} calls at {args.size}, N={model.views}, {args.scenes} rotating scenes; RSS after load {rss_mib():.1f} MiB")
+    t0 = time.perf_counter()
+    warm = None
+    for i in range(1, args.calls + 1):
+        model.infer(*scenes[i % args.scenes])
+        if args.clear_every and i % args.clear_every == 0:
+            model.clear_feature_cache()
+        if i == args.warmup:
+            gc.collect()
+            warm = rss_mib()
+            print(f"after {i:5d} calls: RSS {warm:.1f} MiB (warm-up done)")
+        elif i % args.every == 0:
+            gc.collect()
+            print(f"after {i:5d} calls: RSS {rss_mib():.1f} MiB, feature cache {len(model._features)} entries, "
+                  f"{(time.perf_counter() - t0) / i * 1000:.0f} ms/call")
+    gc.collect()
+    end = rss_mib()
+    if warm:
+        print(f"growth after the warm-up: {end - warm:+.1f} MiB ({100 * (end - warm) / warm:+.2f}%) "
+              f"from {args.warmup} to {args.calls} calls; feature stats {model.feature_stats}")
+
+
+if __name__ == "__main__":
+    main()
