@@ -14,6 +14,12 @@ a one-view run; the table gives both and the error. 1600x1184 takes several
 minutes per view on a 2-core CPU (run it with ``nice`` in the background).
 ``--va7`` exports ``../shared``'s released VA-MVSNet with N=7, D=192 first
 (bench/common.py export_model; needs torch) into ``--work``.
+
+    python bench/bench_memory.py --scene SCENE [-- PVA-INFER FLAGS]
+
+checks a whole run instead: ``pva-infer SCENE`` in a fresh process, its peak RSS
+against the estimate its summary records (``memory_estimate``: RSS at the check
+plus ``run_bytes`` for the scene's views, levels and feature cache).
 """
 from __future__ import annotations
 
@@ -63,6 +69,26 @@ def worker(args) -> None:
                       "estimate_mib": estimate, "peak_mib": peak, "seconds": seconds}))
 
 
+def scene_worker(args, extra: list[str]) -> None:
+    """pva-infer on a scene as this process's only child: its peak RSS and its estimate."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        proc = subprocess.run(["pva-infer", args.scene, "-o", out, *extra], capture_output=True, text=True)
+        seconds = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise SystemExit(proc.stderr[-2000:])
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+        with open(os.path.join(out, "summary.json")) as f:
+            summary = json.load(f)
+    est = summary["memory_estimate"]
+    print(json.dumps({"scene": args.scene, "flags": " ".join(extra), "views": len(summary["views"]),
+                      "rss_before_mib": est["rss_before_bytes"] / 2**20, "estimate_mib": est["estimated_peak_bytes"] / 2**20,
+                      "peak_mib": peak, "seconds": seconds}))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--onnx", action="append", help="model(s) to measure (default: the bundled model)")
@@ -71,10 +97,25 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--work", default=os.path.join(os.path.expanduser("~"), ".cache", "pvamvsnet", "bench"))
     p.add_argument("--json", help="append each measurement to this file (JSON lines)")
+    p.add_argument("--scene", help="measure a whole pva-infer run on this scene instead (flags after --)")
     p.add_argument("--worker", help=argparse.SUPPRESS)
-    args = p.parse_args()
+    p.add_argument("--scene-worker", action="store_true", help=argparse.SUPPRESS)
+    argv = sys.argv[1:]
+    extra = argv[argv.index("--") + 1:] if "--" in argv else []
+    args = p.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
     if args.worker:
         return worker(args)
+    if args.scene_worker:
+        return scene_worker(args, extra)
+    if args.scene:
+        r = run_worker(__file__, ["--scene-worker", "--scene", args.scene, "--", *extra])
+        if "error" in r:
+            raise SystemExit(r["error"])
+        err = (r["estimate_mib"] - r["peak_mib"]) / r["peak_mib"]
+        print(fmt_table(["scene", "flags", "views", "RSS at check MiB", "estimate MiB", "peak RSS MiB", "error", "s"],
+                        [[os.path.basename(os.path.normpath(args.scene)), r["flags"], r["views"], f"{r['rss_before_mib']:.0f}",
+                          f"{r['estimate_mib']:.0f}", f"{r['peak_mib']:.0f}", f"{100 * err:+.1f}%", f"{r['seconds']:.0f}"]]))
+        return None
     from pvamvs.runtime.bundled import bundled_model_path
 
     models = args.onnx or [bundled_model_path()]

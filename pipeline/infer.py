@@ -40,7 +40,7 @@ from pvamvs.pipeline.resume import (
     remove_partials,
     view_key,
 )
-from pvamvs.runtime.memory import RunShape, available_bytes, gib, run_bytes
+from pvamvs.runtime.memory import RunShape, available_bytes, current_rss_bytes, gib, run_bytes
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.pyramid import base_image, capped_size, level_image, level_size, resize_to
 from pvamvs.runtime.scene import Scene
@@ -76,6 +76,7 @@ class SceneResult:
     skipped: dict[int, str] = field(default_factory=dict)
     resumed: list[int] = field(default_factory=list)  # views a previous identical run completed
     warnings: list[str] = field(default_factory=list)
+    memory: dict = field(default_factory=dict)  # the estimate checked before the run (pipeline.infer.check_memory)
     # level -> ref -> (depth, confidence, camera at the map's resolution)
     maps: dict[int, dict[int, tuple[np.ndarray, np.ndarray, Camera]]] = field(default_factory=dict)
 
@@ -213,9 +214,11 @@ def infer_scene(
     would not fit in memory (:mod:`runtime.memory`)."""
     options = options or InferOptions()
     out_dir = os.fspath(out_dir)
-    check_memory(model, scene, options)
+    estimate = check_memory(model, scene, options)
     with locked_output(out_dir, options.overwrite):
-        return _infer_scene(model, scene, out_dir, options, progress)
+        result = _infer_scene(model, scene, out_dir, options, progress)
+    result.memory = estimate
+    return result
 
 
 def run_shape(model: DepthModel, scene: Scene, levels: int, max_size: int | None) -> RunShape | None:
@@ -236,16 +239,20 @@ def run_shape(model: DepthModel, scene: Scene, levels: int, max_size: int | None
     )
 
 
-def check_memory(model: DepthModel, scene: Scene, options: InferOptions) -> None:
+def check_memory(model: DepthModel, scene: Scene, options: InferOptions) -> dict:
     """Refuse, before anything is written, a run whose estimated peak does not fit
     in the memory the process may still take; the message names the largest
-    ``--max-size`` (a multiple of 32) that fits."""
+    ``--max-size`` (a multiple of 32) that fits. Returns the estimate (for the
+    summary): the process's RSS now, what the run adds at its peak, what is free."""
     have, where = available_bytes()
-    if have is None:
-        return
     shape = run_shape(model, scene, options.levels, options.max_size)
-    if shape is None or (need := run_bytes(shape)) <= have:
-        return
+    if shape is None:
+        return {}
+    need = run_bytes(shape)
+    rss = current_rss_bytes()
+    record = {"rss_before_bytes": rss, "run_bytes": need, "estimated_peak_bytes": rss + need, "free_bytes": have, "free_from": where}
+    if have is None or need <= have:
+        return record
     longest = max(max(scene.views[v].camera.size or image_size(scene.views[v].image_path)) for v in scene.views)
     if options.max_size:
         longest = min(longest, options.max_size)
@@ -339,6 +346,7 @@ def write_summary(path: str, model: DepthModel, scene: Scene, result: SceneResul
         "warnings": result.warnings,
         "seconds_per_view_median": float(np.median(secs)) if secs else None,
         "seconds_network_total": float(np.sum(secs)),
+        "memory_estimate": result.memory,
         **(extra or {}),
     }
     write_bytes_atomic(path, (json.dumps(summary, indent=1) + "\n").encode())
