@@ -3,9 +3,10 @@
     python bench/bench_soak.py                      # 1,000 calls, bundled model, 64x64, 10 scenes
     python bench/bench_soak.py --calls 5000 --size 96x64 --scenes 25 --threads 1
 
-Each scene is N random images with their cameras and D hypotheses; calls cycle
-through the scenes (so the feature cache sees each image again after
-``--scenes`` calls and must evict). Prints RSS (``/proc/self/statm``) after the
+Each scene is ``--views`` random images (7) with their cameras and D hypotheses;
+call i takes scene (i // views) mod scenes and, as ``pva-infer`` does, the next
+reference in it with the N-1 views after it as sources: the feature cache reuses
+a scene's images while it lasts, then must evict them for the next scene. Prints RSS (``/proc/self/statm``) after the
 warm-up (``--warmup`` calls, 50) and every ``--every`` calls, then the growth
 after the warm-up; with ``--clear-every K`` the feature cache is cleared every
 K calls (what an application does between jobs). Nothing is asserted; the test
@@ -48,6 +49,7 @@ def main() -> None:
     p.add_argument("--every", type=int, default=100)
     p.add_argument("--size", default="64x64")
     p.add_argument("--scenes", type=int, default=10)
+    p.add_argument("--views", type=int, default=7, help="images per scene")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--clear-every", type=int, default=0)
     args = p.parse_args()
@@ -56,13 +58,21 @@ def main() -> None:
 
     w, h = (int(v) for v in args.size.split("x"))
     model = DepthModel(args.onnx or bundled_model_path(), threads=args.threads)
-    scenes = [make_scene(1000 + k, model.views, w, h, model.info.depth_at(0)) for k in range(args.scenes)]
+    n = model.views
+    scenes = [make_scene(1000 + k, max(args.views, n), w, h, model.info.depth_at(0)) for k in range(args.scenes)]
+
+    def call(i: int):
+        images, cams, hyp = scenes[(i // len(scenes[0][0])) % len(scenes)]
+        ids = [(i + k) % len(images) for k in range(n)]
+        return [images[j] for j in ids], [cams[j] for j in ids], hyp
+
     print(f"model {model.describe()}")
-    print(f"{args.calls} calls at {args.size}, N={model.views}, {args.scenes} rotating scenes; RSS after load {rss_mib():.1f} MiB")
+    print(f"{args.calls} calls at {args.size}, N={n}, {args.scenes} rotating scenes of {len(scenes[0][0])} views; "
+          f"RSS after load {rss_mib():.1f} MiB")
     t0 = time.perf_counter()
     warm = None
     for i in range(1, args.calls + 1):
-        model.infer(*scenes[i % args.scenes])
+        model.infer(*call(i))
         if args.clear_every and i % args.clear_every == 0:
             model.clear_feature_cache()
         if i == args.warmup:

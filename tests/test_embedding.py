@@ -152,19 +152,28 @@ def test_the_feature_cache_under_contention():
 
 def test_memory_stays_flat_over_many_calls_on_rotating_scenes(model):
     """200 calls (the bench, bench/bench_soak.py, runs 1,000) on 10 rotating
-    5-view scenes: after 50 calls of warm-up the process grows < 5%."""
-    scenes = [inputs(1000 + k, n=5) for k in range(10)]
+    7-view scenes, each reference with the next 4 views as sources (features are
+    reused within a scene, evicted for the next): after 50 calls of warm-up the
+    process grows < 5%."""
+    scenes = [inputs(1000 + k, n=7) for k in range(10)]
+
+    def call(i):
+        images, cams, hyp = scenes[(i // 7) % 10]
+        ids = [(i + k) % 7 for k in range(5)]
+        return [images[j] for j in ids], [cams[j] for j in ids], hyp
+
     model.clear_feature_cache()
     for i in range(50):
-        model.infer(*scenes[i % 10])
+        model.infer(*call(i))
     gc.collect()
     warm = rss_bytes()
     for i in range(50, 200):
-        model.infer(*scenes[i % 10])
+        model.infer(*call(i))
     gc.collect()
     grown = rss_bytes() - warm
     assert grown < 0.05 * warm, f"RSS grew {grown / 2**20:.1f} MiB over {warm / 2**20:.0f} MiB"
     assert len(model._features) <= model.feature_cache_size
+    assert model.feature_stats["reused"] > 0
 
 
 def test_the_feature_cache_is_bounded(model):

@@ -100,7 +100,7 @@ def test_not_an_onnx_model_is_one_line(tmp_path):
     scene_dir = write_scene(tmp_path / "scene")
     proc = run_cmd("pva-infer", "--onnx", str(bad), str(scene_dir), "-o", str(tmp_path / "o"), check=False)
     assert proc.returncode == 2
-    assert proc.stderr.startswith(f"pva-infer: error: {bad}: not a loadable ONNX model")
+    assert proc.stderr.startswith(f"pva-infer: error: {bad}: not an ONNX model (malformed protobuf")
     assert proc.stderr.strip().count("\n") == 0
 
 
