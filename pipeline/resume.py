@@ -156,12 +156,15 @@ def _lock(out_dir: str) -> int | None:
         raise InputError(out_dir, f"cannot create the lock file {MARKER}/{LOCK_FILE} ({e.strerror or e})") from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
+    except BlockingIOError:
         holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
         os.close(fd)
         raise InputError(
             out_dir, f"output folder is in use by another run (pid {holder[:12]}); wait for it to finish or choose another output folder"
         ) from None
+    except OSError:  # a file system without locks (ENOLCK, EINVAL): run unlocked
+        os.close(fd)
+        return None
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
