@@ -13,6 +13,7 @@ from __future__ import annotations
 import mmap
 import os
 from dataclasses import dataclass, field
+from typing import Any, Iterator
 
 from pvamvs.core.errors import InputError
 
@@ -53,7 +54,7 @@ def _varint(buf, pos: int, end: int) -> tuple[int, int]:
         shift += 7
 
 
-def _fields(buf, start: int, end: int):
+def _fields(buf, start: int, end: int) -> Iterator[tuple[int, int, Any]]:
     """(field number, wire type, value or (offset, end) for length-delimited) of one message."""
     pos = start
     while pos < end:
@@ -231,6 +232,8 @@ def inspect_onnx_file(path: str | os.PathLike) -> OnnxFileReport:
 
 
 def _check_location(path: str, folder: str, loc: str) -> None:
+    if "\0" in loc:
+        raise InputError(path, f"external data location {loc[:80]!r} is not a file name; refused")
     if not loc or os.path.isabs(loc) or loc.startswith(("/", "\\")) or ":" in loc or ".." in loc.replace("\\", "/").split("/"):
         raise InputError(path, f"external data location {loc[:80]!r} is outside the model's folder; refused")
     target = os.path.realpath(os.path.join(folder, loc))

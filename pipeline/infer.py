@@ -25,14 +25,24 @@ from pvamvs.core.atomic import write_bytes_atomic
 from pvamvs.core.camera import Camera
 from pvamvs.core.errors import InputError
 from pvamvs.core.hypotheses import depth_hypotheses
+from pvamvs.core.images import image_size
 from pvamvs.core.mvsnet_files import read_cam_file, write_cam, write_pair_file
 from pvamvs.core.pfm import read_pfm, write_pfm
 from pvamvs.core.progress import Progress
 from pvamvs.pipeline.options import InferOptions
 from pvamvs.pipeline.preview import preview_panel, write_preview
-from pvamvs.pipeline.resume import MARKER, is_complete, is_pva_output, mark_complete, remove_partials, view_key
+from pvamvs.pipeline.resume import (
+    MARKER,
+    check_output_folder,
+    is_complete,
+    locked_output,
+    mark_complete,
+    remove_partials,
+    view_key,
+)
+from pvamvs.runtime.memory import RunShape, available_bytes, current_rss_bytes, gib, run_bytes
 from pvamvs.runtime.onnx_model import DepthModel
-from pvamvs.runtime.pyramid import base_image, level_image, resize_to
+from pvamvs.runtime.pyramid import base_image, capped_size, level_image, level_size, resize_to
 from pvamvs.runtime.scene import Scene
 
 
@@ -53,6 +63,7 @@ class SceneResult:
     skipped: dict[int, str] = field(default_factory=dict)
     resumed: list[int] = field(default_factory=list)  # views a previous identical run completed
     warnings: list[str] = field(default_factory=list)
+    memory: dict = field(default_factory=dict)  # the estimate checked before the run (pipeline.infer.check_memory)
     # level -> ref -> (depth, confidence, camera at the map's resolution)
     maps: dict[int, dict[int, tuple[np.ndarray, np.ndarray, Camera]]] = field(default_factory=dict)
 
@@ -90,14 +101,12 @@ def outputs_of(out_dir: str, ref: int, options: "InferOptions") -> list[str]:
 
 def prepare_output(out_dir: str, keys: dict[int, str], options: InferOptions) -> set[int]:
     """Create the folders; return the views a previous identical run completed.
+    The caller holds the folder's lock (this removes other runs' temporary files).
 
     Refuses (without --overwrite) a non-empty folder pva-infer did not make, and
     outputs that a run with another model or other parameters made.
     """
-    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
-        raise InputError(out_dir, "output path exists and is not a folder")
-    if os.path.isdir(out_dir) and os.listdir(out_dir) and not is_pva_output(out_dir) and not options.overwrite:
-        raise InputError(out_dir, "output folder is not empty and was not made by pva-infer; pass --overwrite to write into it")
+    check_output_folder(out_dir, options.overwrite)
     subs = ["depth_est", "confidence", "cams"]
     try:
         for k in range(options.levels):
@@ -175,6 +184,55 @@ def infer_view(
             imgs[j], cams[j] = resize_to(imgs[j], cams[j], w, h)
     hyp = depth_hypotheses(cams[0], model.info.depth_at(level), sampling, interval_scale)
     return model.infer(imgs, cams, hyp), hyp
+
+
+def run_shape(model: DepthModel, scene: Scene, levels: int, max_size: int | None) -> RunShape | None:
+    """What the run's memory depends on (:mod:`runtime.memory`), from the image
+    headers; None for a scene with nothing to run."""
+    refs = [r for r in scene.reference_ids() if scene.pairs[r]]
+    if not refs:
+        return None
+    used = set(refs) | {s for r in refs for s in select_sources(scene.pairs[r], model.views - 1)[0]}
+    sizes = {v: scene.views[v].camera.size or image_size(scene.views[v].image_path) for v in used}
+    capped = {v: capped_size(*sizes[v], max_size) for v in used}
+    net = max((level_size(*capped[r], 0) for r in refs), key=lambda wh: wh[0] * wh[1])
+    return RunShape(
+        width=net[0], height=net[1], views=model.views, depth=model.info.depth_at(0), levels=levels,
+        scene_views=len(used), source_pixels=max(w * h for w, h in sizes.values()),
+        base_pixels=max(w * h for w, h in capped.values()), format=model.info.format,
+        feature_cache=model.feature_cache_size if model.caches_features else 0, arch=model.info.arch,
+    )
+
+
+def check_memory(model: DepthModel, scene: Scene, options: InferOptions) -> dict:
+    """Refuse, before anything is written, a run whose estimated peak does not fit
+    in the memory the process may still take; the message names the largest
+    ``--max-size`` (a multiple of 32) that fits. Returns the estimate (for the
+    summary): the process's RSS now, what the run adds at its peak, what is free."""
+    have, where = available_bytes()
+    shape = run_shape(model, scene, options.levels, options.max_size)
+    if shape is None:
+        return {}
+    need = run_bytes(shape)
+    rss = current_rss_bytes()
+    record = {"rss_before_bytes": rss, "run_bytes": need, "estimated_peak_bytes": rss + need, "free_bytes": have, "free_from": where}
+    if have is None or need <= have:
+        return record
+    longest = max(max(scene.views[v].camera.size or image_size(scene.views[v].image_path)) for v in scene.views)
+    if options.max_size:
+        longest = min(longest, options.max_size)
+    fits = None
+    lo, hi = 1, longest // 32  # multiples of 32: largest k with run_bytes(k * 32) <= have
+    while lo <= hi:
+        mid = (lo + hi) // 2
+        trial = run_shape(model, scene, options.levels, mid * 32)
+        if trial is not None and run_bytes(trial) <= have:
+            fits, lo = mid * 32, mid + 1
+        else:
+            hi = mid - 1
+    what = f"a view at {shape.width}x{shape.height} (N={shape.views}, D={shape.depth}) needs about {gib(need)}, {gib(have)} is free ({where})"
+    hint = f"--max-size {fits} fits" if fits else "it does not fit even at --max-size 32"
+    raise InputError(scene.root, f"not enough memory: {what}; {hint}")
 
 
 @dataclass
@@ -255,9 +313,21 @@ def infer_scene(
     progress: Progress | None = None,
 ) -> SceneResult:
     """Run every reference view of ``scene`` at each pyramid level; write the
-    layout in the module docstring; return the maps too."""
+    layout in the module docstring; return the maps too.
+
+    Holds the output folder's lock (:func:`pipeline.resume.locked_output`)
+    throughout; refuses, before writing anything, a scene whose largest view
+    would not fit in memory (:mod:`runtime.memory`)."""
     options = options or InferOptions()
     out_dir = os.fspath(out_dir)
+    estimate = check_memory(model, scene, options)
+    with locked_output(out_dir, options.overwrite):
+        result = _run_scene(model, scene, out_dir, options, progress)
+    result.memory = estimate
+    return result
+
+
+def _run_scene(model: DepthModel, scene: Scene, out_dir: str, options: InferOptions, progress: Progress | None) -> SceneResult:
     plan = plan_scene(model, scene, out_dir, options)
     refs = plan.refs
     result = SceneResult(out_dir, warnings=plan.warnings)
@@ -303,6 +373,7 @@ def write_summary(path: str, model: DepthModel, scene: Scene, result: SceneResul
         "warnings": result.warnings,
         "seconds_per_view_median": float(np.median(secs)) if secs else None,
         "seconds_network_total": float(np.sum(secs)),
+        "memory_estimate": result.memory,
         **(extra or {}),
     }
     write_bytes_atomic(path, (json.dumps(summary, indent=1) + "\n").encode())

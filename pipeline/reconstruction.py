@@ -24,9 +24,10 @@ import numpy as np
 from pvamvs.core.progress import Progress
 from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.pipeline.fuse import FuseReport, fuse_result
-from pvamvs.pipeline.infer import SceneResult, infer_scene, write_summary
+from pvamvs.pipeline.infer import SceneResult, check_memory, infer_scene, write_summary
 from pvamvs.pipeline.options import ReconstructOptions
 from pvamvs.pipeline.report import ReportResult, write_report
+from pvamvs.pipeline.resume import locked_output
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene import Scene
 from pvamvs.runtime.scene_loader import load_scene
@@ -78,6 +79,14 @@ def reconstruct(
     if isinstance(scene, (str, os.PathLike)):
         scene = load_scene(scene)
     out_dir = os.fspath(out_dir)
+    check_memory(model, scene, options.infer)  # before the folder is touched
+    with locked_output(out_dir, options.infer.overwrite):  # through fusion and the summary
+        rec = _reconstruct(model, scene, out_dir, options, progress)
+    rec.seconds = time.perf_counter() - t0
+    return rec
+
+
+def _reconstruct(model: DepthModel, scene: Scene, out_dir: str, options: ReconstructOptions, progress: Progress | None) -> Reconstruction:
     result = infer_scene(model, scene, out_dir, options.infer, progress)
     rec = Reconstruction(result)
     extra = {}
@@ -90,7 +99,6 @@ def reconstruct(
     rec.summary = write_summary(os.path.join(out_dir, "summary.json"), model, scene, result, extra)
     if options.report:
         rec.report = write_report(out_dir)
-    rec.seconds = time.perf_counter() - t0
     return rec
 
 
