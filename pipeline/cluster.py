@@ -41,6 +41,7 @@ every view with a completion record.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import time
@@ -65,7 +66,7 @@ from pvamvs.pipeline.infer import (
 )
 from pvamvs.pipeline.options import ClusterOptions
 from pvamvs.pipeline.reconstruction import Reconstruction, ReconstructOptions, fusion_summary
-from pvamvs.pipeline.resume import remove_partials
+from pvamvs.pipeline.resume import locked_output, remove_partials
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene import Scene
 
@@ -177,7 +178,19 @@ def reconstruct_on_ray(
     say=None,
 ) -> ClusterRun:
     """Every ``(name, scene, out_dir)`` as :func:`reconstruct` would write it, the
-    views spread over Ray actors. Raises InputError for bad input, like ``reconstruct``."""
+    views spread over Ray actors. Raises InputError for bad input, like ``reconstruct``.
+
+    The driver holds every output folder's lock for the run, as a plain run does, so
+    a second command on the same folders stops with one line. (The memory check of a
+    plain run is left out: the workers' memory is on other nodes.)"""
+    overwrite = (options or ReconstructOptions()).infer.overwrite
+    with contextlib.ExitStack() as held:
+        for _, _, out_dir in scenes:
+            held.enter_context(locked_output(os.path.abspath(out_dir), overwrite))
+        return _reconstruct_on_ray(model_path, scenes, options, cluster, provider, progress, say)
+
+
+def _reconstruct_on_ray(model_path, scenes, options, cluster, provider, progress, say) -> ClusterRun:
     try:
         import ray
     except ImportError:
