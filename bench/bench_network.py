@@ -6,7 +6,7 @@ updates its volumes in place as the public code does in eval) against the export
     python bench/bench_network.py --arch mvsnet --size 640x480            # MVSNet DTU weights
     python bench/bench_network.py --arch vamvsnet --size 640x480          # released VA-MVSNet config
     python bench/bench_network.py --arch vamvsnet --size 1600x1184 --views 7 --impl ort
-    python bench/bench_network.py --arch mvsnet --impl torch,ort,openvino --ov-python /tmp/ovenv/bin/python
+    python bench/bench_network.py --arch mvsnet --impl torch,ort,openvino --ov-python OV_VENV/bin/python
 
 Inputs: view 0 of ../shared's temple scene and its first N-1 pair sources,
 resized to --size, D linear hypotheses spanning the cam file's range (random

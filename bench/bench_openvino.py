@@ -3,8 +3,8 @@ the same weights exported in both graph formulations, the same inputs, each run 
 its own process; OpenVINO at fp32 and with the bf16 inference-precision hint (AMX),
 its depth compared with the CPU provider's fp32 depth on the planes graph.
 
-    python bench/bench_openvino.py --arch mvsnet --ov-python /tmp/ovenv/bin/python
-    python bench/bench_openvino.py --arch vamvsnet --ov-python /tmp/ovenv/bin/python
+    python bench/bench_openvino.py --arch mvsnet --ov-python OV_VENV/bin/python
+    python bench/bench_openvino.py --arch vamvsnet --ov-python OV_VENV/bin/python
 
 ``--ov-python``: the python of a separate venv with ``onnxruntime-openvino`` (it and
 ``onnxruntime`` install the same module, so they cannot share a venv) and this project
