@@ -18,7 +18,7 @@ far the runtime's depth maps are from torch's.
 Measured 2026-12-12, machine loaded by other jobs (load average 3-4 on 2 cores;
 one round, so noisy), ``--repeat 1 --no-fusion``: VA-MVSNet torch 20.78 s/view,
 2654 MiB vs runtime 9.17 s/view, 922 MiB (0.44x time, 0.35x RSS); MVSNet torch
-7.35 s/view, 2430 MiB vs runtime 8.02 s/view, 1046 MiB (1.09x, 0.43x). See README.
+7.35 s/view, 2430 MiB vs runtime 8.02 s/view, 1046 MiB (1.09x, 0.43x). Current figures: docs/performance.md.
 """
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ they share the machine's background load; the table gives medians. The
 runtime's depth is compared with torch's (median / max relative difference).
 Nothing is asserted: this is a measurement, not a test.
 
-Measured 2026-12-12, machine loaded by other jobs (see README): ``--arch mvsnet
+Measured 2026-12-12, machine loaded by other jobs (current figures: docs/performance.md): ``--arch mvsnet
 --size 640x480 --repeat 3``: best of 3 torch 6.99 s (7.79 CPU-s), 1958 MiB vs
 runtime 7.71 s (8.29 CPU-s), 1008 MiB; ``--arch vamvsnet --size 1600x1184
 --views 7 --impl ort --repeat 1``: 266.7 s (103.5 CPU-s), peak 5711 MiB.
