@@ -66,6 +66,7 @@ from pvamvs.pipeline.infer import (
 )
 from pvamvs.pipeline.options import ClusterOptions
 from pvamvs.pipeline.reconstruction import Reconstruction, ReconstructOptions, fusion_summary
+from pvamvs.pipeline.report import write_report
 from pvamvs.pipeline.resume import locked_output, remove_partials
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene import Scene
@@ -329,4 +330,6 @@ def _finish(job: _Scene, planner: DepthModel, fusion: FusionOptions, provider: s
         "views_per_worker": {str(i): job.by_worker.get(i, 0) for i in range(len(run.workers))},
     }
     rec.summary = write_summary(os.path.join(job.plan.out_dir, "summary.json"), planner, job.scene, job.result, extra)
+    if options.report:
+        rec.report = write_report(job.plan.out_dir)
     run.scenes[job.name] = rec

@@ -47,11 +47,13 @@ def _fusion():
 
 
 def outputs(folder: Path) -> dict[str, bytes]:
-    """Every file a run writes but summary.json (timings) and .pva (absolute paths)."""
+    """Every file a run writes but summary.json and report.html (timings, dates) and
+    .pva (absolute paths); a report must be there."""
+    assert (folder / "report.html").is_file(), folder
     return {
         str(p.relative_to(folder)): p.read_bytes()
         for p in sorted(folder.rglob("*"))
-        if p.is_file() and p.name != "summary.json" and ".pva" not in p.parts
+        if p.is_file() and p.name not in ("summary.json", "report.html") and ".pva" not in p.parts
     }
 
 
