@@ -30,19 +30,11 @@ import resource
 import sys
 import time
 
-import numpy as np
-
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import CHECKPOINTS, export_model, fmt_table, run_worker  # noqa: E402
-
-
-def rss_mib() -> float:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+from common import CHECKPOINTS, export_model, fmt_table, random_views, rss_mib, run_worker  # noqa: E402
 
 
 def worker(args) -> None:
-    from pvamvs.core.camera import Camera
     from pvamvs.runtime.memory import RunShape, run_bytes
     from pvamvs.runtime.onnx_model import DepthModel
 
@@ -53,16 +45,9 @@ def worker(args) -> None:
     shape = RunShape(w, h, n, d, levels=1, scene_views=n, source_pixels=w * h, base_pixels=w * h, format=model.info.format,
                      feature_cache=model.feature_cache_size if model.caches_features else 0, arch=model.info.arch)
     estimate = loaded + run_bytes(shape) / 2**20
-    rng = np.random.default_rng(0)
-    K = np.array([[0.9 * w, 0, w / 2], [0, 0.9 * w, h / 2], [0, 0, 1.0]])
-    cams = []
-    for i in range(n):
-        E = np.eye(4)
-        E[0, 3] = -0.05 * i
-        cams.append(Camera(K, E, 1.0, 0.01, d))
-    images = [rng.random((h, w, 3), dtype=np.float32) for _ in range(n)]
+    images, cams, depths = random_views(0, n, w, h, d, 3.0)
     t0 = time.perf_counter()
-    model.infer(images, cams, np.linspace(1.0, 3.0, d, dtype=np.float32))
+    model.infer(images, cams, depths)
     seconds = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print(json.dumps({"size": args.worker, "views": n, "depth": d, "graph": model.graph_source, "loaded_mib": loaded,

@@ -17,28 +17,15 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import sys
 import time
 
-import numpy as np
-
-
-def rss_mib() -> float:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import random_views, rss_mib  # noqa: E402
 
 
 def make_scene(seed: int, n: int, w: int, h: int, d: int):
-    from pvamvs.core.camera import Camera
-
-    rng = np.random.default_rng(seed)
-    images = [rng.random((h, w, 3), dtype=np.float32) for _ in range(n)]
-    K = np.array([[0.9 * w, 0, w / 2], [0, 0.9 * w, h / 2], [0, 0, 1.0]])
-    cams = []
-    for i in range(n):
-        E = np.eye(4)
-        E[0, 3] = -0.05 * i
-        cams.append(Camera(K, E, 1.0, 0.01, d))
-    return images, cams, np.linspace(1.0, 2.0 + 0.01 * seed, d, dtype=np.float32)
+    return random_views(seed, n, w, h, d, 2.0 + 0.01 * seed)
 
 
 def main() -> None:

@@ -152,3 +152,25 @@ def fmt_table(header: list[str], rows: list[list[str]]) -> str:
     line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths)) + " |"
     sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
     return "\n".join([line(header), sep] + [line(r) for r in rows])
+
+
+def rss_mib() -> float:
+    """This process's resident memory now (MiB), from /proc/self/statm."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def random_views(seed: int, n: int, w: int, h: int, d: int, far: float):
+    """One reference view's ``infer`` arguments: n random images, cameras stepping
+    sideways, d hypotheses from 1 to ``far``."""
+    from pvamvs.core.camera import Camera
+
+    rng = np.random.default_rng(seed)
+    images = [rng.random((h, w, 3), dtype=np.float32) for _ in range(n)]
+    K = np.array([[0.9 * w, 0, w / 2], [0, 0.9 * w, h / 2], [0, 0, 1.0]])
+    cams = []
+    for i in range(n):
+        E = np.eye(4)
+        E[0, 3] = -0.05 * i
+        cams.append(Camera(K, E, 1.0, 0.01, d))
+    return images, cams, np.linspace(1.0, far, d, dtype=np.float32)
