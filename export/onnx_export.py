@@ -27,6 +27,8 @@ from pvamvs.core.onnx_contract import (
     ModelInfo,
     check_fusion_conf,
 )
+from pvamvs.export.loop_graph import insert_loops
+from pvamvs.models.traced_loops import PLACEHOLDER_DOMAIN
 from pvamvs.models.layers import FORMULATIONS, export_formulation
 from pvamvs.models.network import DepthNet
 
@@ -57,7 +59,9 @@ class _CachedGraph(torch.nn.Module):
         return out["depth"], out["confidence"], out["features"]
 
 
-def _trace(module: torch.nn.Module, args: tuple, input_names: list[str], output_names: list[str], dynamic: dict) -> onnx.ModelProto:
+def _trace(module: torch.nn.Module, args: tuple, input_names: list[str], output_names: list[str], dynamic: dict, loops: list | None = None) -> onnx.ModelProto:
+    """``loops``: the list the net records its traced loops in (see
+    :mod:`pvamvs.models.traced_loops`), or None when the net unrolls them."""
     buf = io.BytesIO()
     # The wrapper must be in eval mode too: the exporter restores the
     # wrapper's mode afterwards, recursively, which would put BatchNorm
@@ -72,8 +76,12 @@ def _trace(module: torch.nn.Module, args: tuple, input_names: list[str], output_
         opset_version=OPSET,
         dynamo=False,
         do_constant_folding=True,
+        custom_opsets={PLACEHOLDER_DOMAIN: 1},
     )
-    return onnx.load_from_string(buf.getvalue())
+    model = onnx.load_from_string(buf.getvalue())
+    if loops is not None and loops:
+        model = insert_loops(model, loops, module, OPSET)
+    return model
 
 
 def with_torch_reshape(model: onnx.ModelProto) -> onnx.ModelProto:
@@ -206,6 +214,7 @@ def export_onnx(
     formulation: str = "planes",
     feature_cache: bool = True,
     fusion_conf: float | None = None,
+    loops: bool = True,
 ) -> tuple[ModelInfo, list[Verification]]:
     """Trace, annotate, check, verify against torch on every distinct D, write atomically.
 
@@ -217,6 +226,9 @@ def export_onnx(
     ``features`` output; without it the file has format 1's exact signature.
     ``fusion_conf``: the model's calibrated photometric threshold, recorded as
     ``pva.fusion_conf`` (see :mod:`pvamvs.core.onnx_contract`).
+    ``loops`` (planes only): the cost volume's depth chunks as one ONNX Scan and
+    the feature net over the views as one Loop, so that the graph's size does not
+    grow with D or N; False unrolls them (the same values, a graph ~10x larger).
     Raises RuntimeError when onnxruntime and torch disagree beyond tolerance.
     """
     if formulation not in FORMULATIONS:
@@ -245,10 +257,11 @@ def export_onnx(
     if len(set(depths)) > 1:
         dynamic["depth_values"][1] = "D"
     net.static_depth = depths[0] if len(set(depths)) == 1 else None
-    with torch.no_grad(), _restore(net, "static_depth", None), export_formulation(formulation):
+    net.traced_loops = [] if loops and formulation == "planes" else None
+    with torch.no_grad(), _restore(net, "static_depth", None), _restore(net, "traced_loops", None), export_formulation(formulation):
         args = tuple(torch.from_numpy(feeds[k]) for k in INPUTS)
         if formulation == "reference" or not feature_cache:
-            model = _trace(_Graph(net), args, list(INPUTS), list(OUTPUTS), dynamic)
+            model = _trace(_Graph(net), args, list(INPUTS), list(OUTPUTS), dynamic, net.traced_loops)
         else:
             feats = net.features(args[0])
             # Trace with some views cached and some not, so both paths carry data.
@@ -257,7 +270,7 @@ def export_onnx(
             names_in = list(INPUTS) + [CACHED_FEATURES, FEATURE_GIVEN]
             dynamic[CACHED_FEATURES] = {0: "B", 3: "H/4", 4: "W/4"}
             dynamic[FEATURES] = {0: "B", 3: "H/4", 4: "W/4"}
-            model = _trace(_CachedGraph(net), args + (feats, given), names_in, list(OUTPUTS) + [FEATURES], dynamic)
+            model = _trace(_CachedGraph(net), args + (feats, given), names_in, list(OUTPUTS) + [FEATURES], dynamic, net.traced_loops)
             model = with_torch_reshape(model)
             model = with_input_defaults(model, {
                 CACHED_FEATURES: np.zeros((1, views, feats.shape[2], 1, 1), np.float32),

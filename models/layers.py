@@ -11,6 +11,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from pvamvs.models.traced_loops import untraced
+
 # Which graph DepthNet traces: "reference" (the training formulation, one
 # [B,C,D,H,W] volume) or "planes" (the inference formulation: depth-major
 # tensors, 3D convs as 2D convs, the cost volume built in depth chunks).
@@ -74,25 +76,26 @@ class ExportableGroupNorm(nn.GroupNorm):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not (torch.onnx.is_in_onnx_export() or _FORMULATION == "planes"):
             return super().forward(x)
-        shape = x.shape
-        rows = shape[1] // self.num_groups
-        for size in shape[2:-1]:
-            rows = rows * size
+        # x viewed as [B, G, C/G, *spatial]: the channel split is static, so the
+        # graph reads only B and the spatial sizes, and the result is formed in
+        # that layout and viewed back (a traced GroupNorm is otherwise ~70 nodes
+        # of shape arithmetic, most of an exported feature net).
         # No -1 in the shape: a batch of 0 images (format 2, every view cached) must reshape too.
-        g = x.reshape(shape[0], self.num_groups, rows, shape[-1])
-        mean = g.mean(dim=3, keepdim=True).mean(dim=2, keepdim=True)
-        centred = g - mean
+        g, cg = self.num_groups, self.num_channels // self.num_groups
+        spatial = x.shape[2:]
+        xg = x.reshape(x.shape[0], g, cg, *spatial)
+        last = xg.dim() - 1
+        rows = list(range(2, last))  # the group's channels and the outer spatial axes
+        mean = xg.mean(dim=last, keepdim=True).mean(dim=rows, keepdim=True)
+        centred = xg - mean
         # sum of squares over the innermost axis without a centred**2 tensor
-        var = (sum_square(centred, 3, True) / shape[-1]).mean(dim=2, keepdim=True)
-        inv = 1.0 / torch.sqrt(var + self.eps)  # [B, G, 1, 1]
+        var = (sum_square(centred, last, True) / spatial[-1]).mean(dim=rows, keepdim=True)
+        inv = 1.0 / torch.sqrt(var + self.eps)  # [B, G, 1, ...]
         if not self.affine:
-            return (centred * inv).reshape(shape)
+            return (centred * inv).reshape_as(x)
         # per-channel scale folded with the group's 1/std: two passes over x, not three
-        cg = shape[1] // self.num_groups
-        scale = (inv.reshape(shape[0], self.num_groups, 1) * self.weight.view(1, self.num_groups, cg)).reshape(shape[0], shape[1], 1)
-        spatial = rows // cg * shape[-1]
-        y = centred.reshape(shape[0], shape[1], spatial) * scale + self.bias.view(1, -1, 1)
-        return y.reshape(shape)
+        view = (1, g, cg) + (1,) * len(spatial)
+        return (centred * (inv * self.weight.view(view)) + self.bias.view(view)).reshape_as(x)
 
 
 class ConvGnReLU(nn.Module):
@@ -168,7 +171,7 @@ def deconv3d(cin: int, cout: int, norm: str) -> nn.Sequential:
 # Eval mode only: BatchNorm uses its running statistics (folded into the conv).
 
 
-def _taps(x: torch.Tensor, weight: torch.Tensor, taps: int, stride: int = 1, padding: int = 1, bias=None) -> torch.Tensor:
+def plane_taps(x: torch.Tensor, weight: torch.Tensor, taps: int, stride: int = 1, padding: int = 1, bias=None) -> torch.Tensor:
     """2D conv of every plane of depth-major x [B, Dk, C, H, W] -> [B, Dk, taps, Co, H', W']."""
     b, dk = x.shape[0], x.shape[1]
     y = F.conv2d(x.reshape(b * dk, x.shape[2], x.shape[3], x.shape[4]), weight, bias, stride=stride, padding=padding)
@@ -196,21 +199,36 @@ def plane_conv3d(chunks: list[torch.Tensor], weight: torch.Tensor, stride: int =
     return out + push(None)
 
 
+def conv_tap_weights(weight: torch.Tensor, stride: int, bias: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The 2D conv whose output channel blocks are a k=3 3D conv's depth taps.
+
+    stride 1: [T0; T1; T2] (3*Co channels), the bias on the centre tap (once per output).
+    stride 2: planes paired as 2*Ci channels, [T1 | T2 ; 0 | T0] (2*Co channels).
+    """
+    co = weight.shape[0]
+    zb = torch.zeros(co, dtype=weight.dtype, device=weight.device)
+    if stride == 1:
+        wcat = torch.cat([weight[:, :, 0], weight[:, :, 1], weight[:, :, 2]], 0)
+        return wcat, None if bias is None else torch.cat([zb, bias, zb])
+    zero = torch.zeros_like(weight[:, :, 0])
+    wpair = torch.cat([torch.cat([weight[:, :, 1], weight[:, :, 2]], 1), torch.cat([zero, weight[:, :, 0]], 1)], 0)
+    return wpair, None if bias is None else torch.cat([bias, zb])
+
+
 def _stream_conv3d(weight: torch.Tensor, stride: int, bias: torch.Tensor | None):
     """:func:`plane_conv3d` as a consumer of chunks that arrive one by one:
     returns ``push(chunk_or_None) -> list of finished output chunks`` (None
     ends the volume). An output chunk is formed as soon as its neighbour's
     taps exist, so at most two chunks' taps are alive at a time."""
-    co = weight.shape[0]
-    zb = torch.zeros(co, dtype=weight.dtype, device=weight.device)
     state = {"prev": None, "cur": None}
+    if stride not in (1, 2):
+        raise ValueError("plane_conv3d supports strides 1 and 2")
+    wcat, bcat = conv_tap_weights(weight, stride, bias)
     if stride == 1:
-        wcat = torch.cat([weight[:, :, 0], weight[:, :, 1], weight[:, :, 2]], 0)
-        bcat = None if bias is None else torch.cat([zb, bias, zb])  # on the centre tap: once per output
 
         def push(c):
             prev, cur = state["prev"], state["cur"]
-            y = None if c is None else _taps(c, wcat, 3, bias=bcat)
+            y = None if c is None else plane_taps(c, wcat, 3, bias=bcat)
             out = []
             if cur is not None:  # finish the chunk before this one
                 t0, t1, t2 = cur[:, :, 0], cur[:, :, 1], cur[:, :, 2]
@@ -220,17 +238,11 @@ def _stream_conv3d(weight: torch.Tensor, stride: int, bias: torch.Tensor | None)
             state["prev"], state["cur"] = cur, y
             return out
         return push
-    if stride != 2:
-        raise ValueError("plane_conv3d supports strides 1 and 2")
-    zero = torch.zeros_like(weight[:, :, 0])
-    wpair = torch.cat([torch.cat([weight[:, :, 1], weight[:, :, 2]], 1), torch.cat([zero, weight[:, :, 0]], 1)], 0)
-    bpair = None if bias is None else torch.cat([bias, zb])
-
     def push2(c):
         if c is None:
             return []
         b, dk, ci, h, w = c.shape
-        y = _taps(c.reshape(b, dk // 2, 2 * ci, h, w), wpair, 2, stride=2, bias=bpair)
+        y = plane_taps(c.reshape(b, dk // 2, 2 * ci, h, w), wcat, 2, stride=2, bias=bcat)
         first, second = y[:, :, 0], y[:, :, 1]
         before = state["cur"][:, -1:, 1] if state["cur"] is not None else _zero_plane(second)
         state["cur"] = y
@@ -274,6 +286,18 @@ class ChunkOrder:
         return x if self.token is None or not torch.jit.is_tracing() else x + self.token
 
 
+def stream_conv(block: nn.Module, gain: float = 1.0) -> tuple[torch.Tensor, int, torch.Tensor | None]:
+    """(weight, stride, bias) of a streamed block's conv: gain and eval BatchNorm folded in."""
+    weight, stride, bias, _ = _block_conv(block, gain)
+    return weight, stride, bias
+
+
+class StreamedParts(list):
+    """The pre-norm outputs of the streamed blocks, computed elsewhere (the
+    chunk Scan of :mod:`pvamvs.models.chunk_scan`): passed where
+    :func:`plane_blocks_streamed` takes chunks, it skips the streaming."""
+
+
 def plane_blocks_streamed(blocks: list[nn.Module], chunks, gain: float = 1.0, order: ChunkOrder | None = None) -> list[torch.Tensor]:
     """:func:`plane_block` of several ConvGnReLU3D / ConvBnReLU3D blocks on
     the same volume, consuming its chunks one at a time (``chunks`` may be a
@@ -281,6 +305,8 @@ def plane_blocks_streamed(blocks: list[nn.Module], chunks, gain: float = 1.0, or
     built, so the graph never holds the whole input volume, only the blocks'
     (fewer-channel) outputs. Same values as :func:`plane_block` per block."""
     specs = [_block_conv(b, gain) for b in blocks]
+    if isinstance(chunks, StreamedParts):
+        return [F.relu(plane_group_norm(x, norm)) if norm is not None else F.relu(x) for (_, _, _, norm), x in zip(specs, chunks)]
     pushes = [_stream_conv3d(w, st, bias) for w, st, bias, _ in specs]
     parts: list[list[torch.Tensor]] = [[] for _ in blocks]
     for c in chunks:
@@ -300,18 +326,9 @@ def plane_blocks_streamed(blocks: list[nn.Module], chunks, gain: float = 1.0, or
     return out
 
 
-def plane_deconv3d(x, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
-    """``conv_transpose3d(x, weight, bias, stride=2, padding=1, output_padding=1)``
-    (k=3) of depth-major x [B, D, Ci, H, W] -> [B, 2D, Co, 2H, 2W]. ``x`` may be
-    a list of consecutive depth chunks (computed chunk by chunk: the 12*Co-channel
-    intermediate then exists for one chunk at a time).
-
-    Along each axis out[2m] = w1 x[m] and out[2m+1] = w2 x[m] + w0 x[m+1]. In
-    H and W the four output phases come from one 2x2 conv (phase-packed output
-    channels, then pixel_shuffle); in depth the taps are output channel blocks
-    as in :func:`plane_conv3d`.
-    """
-    chunks = x if isinstance(x, (list, tuple)) else [x]
+def deconv_phase_weights(weight: torch.Tensor, bias: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The 2x2 phase-packed conv of :func:`plane_deconv3d`: [3 * 4Co, Ci, 2, 2]
+    with channel = (kd, co, py, px), and its bias (or None)."""
     ci, co = weight.shape[0], weight.shape[1]
     # phase kernel of tap index k along one axis: (parity, offset) -> tap or None
     tap = {(0, 0): 1, (0, 1): None, (1, 0): 2, (1, 1): 0}
@@ -327,27 +344,50 @@ def plane_deconv3d(x, weight: torch.Tensor, bias: torch.Tensor | None = None) ->
                         if ky is not None and kx is not None:
                             phase[:, py, px, :, dy, dx] = wk[:, :, ky, kx].t()
         blocks.append(phase.reshape(co * 4, ci, 2, 2))
-    wcat = torch.cat(blocks, 0)  # [3 * 4Co, Ci, 2, 2], channel = (kd, co, py, px)
-    bcat = None
-    if bias is not None:  # on taps 1 (even planes) and 2 (odd planes): once per output
-        b4 = bias.repeat_interleave(4)
-        bcat = torch.cat([torch.zeros_like(b4), b4, b4])
+    wcat = torch.cat(blocks, 0)
+    if bias is None:
+        return wcat, None
+    b4 = bias.repeat_interleave(4)  # on taps 1 (even planes) and 2 (odd planes): once per output
+    return wcat, torch.cat([torch.zeros_like(b4), b4, b4])
 
-    def taps(c):
-        b, d, _, h, w = c.shape
-        xp = F.pad(c.reshape(b * d, ci, h, w), (0, 1, 0, 1))
-        return F.conv2d(xp, wcat, bcat).reshape(b, d, 3, co * 4, h, w)
 
-    ys = [taps(c) for c in chunks]
+def plane_deconv3d(x, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+    """``conv_transpose3d(x, weight, bias, stride=2, padding=1, output_padding=1)``
+    (k=3) of depth-major x [B, D, Ci, H, W] -> [B, 2D, Co, 2H, 2W]. ``x`` may be
+    a list of consecutive depth chunks (computed chunk by chunk: the 12*Co-channel
+    intermediate then exists for one chunk at a time).
+
+    Along each axis out[2m] = w1 x[m] and out[2m+1] = w2 x[m] + w0 x[m+1]. In
+    H and W the four output phases come from one 2x2 conv (phase-packed output
+    channels, then pixel_shuffle); in depth the taps are output channel blocks
+    as in :func:`plane_conv3d`.
+    """
+    chunks = x if isinstance(x, (list, tuple)) else [x]
+    co = weight.shape[1]
+    wcat, bcat = untraced(deconv_phase_weights, weight, bias)
+    ys = [deconv_taps(c, wcat, bcat, co) for c in chunks]
     out = []
     for k, y in enumerate(ys):
-        b, d, _, _, h, w = y.shape
         nxt = ys[k + 1][:, :1, 0] if k + 1 < len(ys) else _zero_plane(y[:, :, 0])
-        even = y[:, :, 1]
-        odd = y[:, :, 2] + torch.cat([y[:, 1:, 0], nxt], 1)
-        both = torch.stack([even, odd], 2).reshape(b * d * 2, co * 4, h, w)
-        out.append(F.pixel_shuffle(both, 2).reshape(b, d * 2, co, 2 * h, 2 * w))
-    return out[0] if len(out) == 1 else torch.cat(out, 1)
+        out.append(deconv_finish(y, nxt, co))
+    return _whole(out)
+
+
+def deconv_taps(c: torch.Tensor, wcat: torch.Tensor, bcat: torch.Tensor | None, co: int) -> torch.Tensor:
+    """The phase-packed taps of a chunk [B, Dk, Ci, H, W] -> [B, Dk, 3, 4Co, H, W]."""
+    b, d, ci, h, w = c.shape
+    xp = F.pad(c.reshape(b * d, ci, h, w), (0, 1, 0, 1))
+    return F.conv2d(xp, wcat, bcat).reshape(b, d, 3, co * 4, h, w)
+
+
+def deconv_finish(y: torch.Tensor, nxt: torch.Tensor, co: int) -> torch.Tensor:
+    """A chunk's transposed-conv output [B, 2Dk, Co, 2H, 2W] from its taps and
+    the next chunk's first tap-0 plane ``nxt`` (zeros after the last chunk)."""
+    b, d, _, _, h, w = y.shape
+    even = y[:, :, 1]
+    odd = y[:, :, 2] + torch.cat([y[:, 1:, 0], nxt], 1)
+    both = torch.stack([even, odd], 2).reshape(b * d * 2, co * 4, h, w)
+    return F.pixel_shuffle(both, 2).reshape(b, d * 2, co, 2 * h, 2 * w)
 
 
 def split_planes(x: torch.Tensor, planes: int | None, step: int) -> list[torch.Tensor]:
@@ -394,22 +434,30 @@ def _norm_relu(x: torch.Tensor, norm: nn.Module) -> torch.Tensor:
     return F.relu(x * scale.view(1, 1, -1, 1, 1) + shift.view(1, 1, -1, 1, 1))
 
 
-def plane_block(block: nn.Module, chunks: list[torch.Tensor], gain: float = 1.0) -> torch.Tensor:
+def _whole(parts: list[torch.Tensor]) -> torch.Tensor:
+    return parts[0] if len(parts) == 1 else torch.cat(parts, 1)
+
+
+def plane_block(block: nn.Module, chunks, gain: float = 1.0, conv3d=None, deconv3d=None) -> torch.Tensor:
     """A ConvGnReLU3D / ConvBnReLU3D (k=3, pad 1) or :func:`deconv3d` block on
     ``gain`` times a depth-major volume (given as chunks); returns the whole
     output volume. The gain scales the conv weights (the conv is linear).
 
     BatchNorm (eval) is folded into the conv: its scale into the weights, its
-    shift into the bias of the taps that every output sums once."""
+    shift into the bias of the taps that every output sums once.
+    ``conv3d(chunks, weight, stride, bias)`` and ``deconv3d(chunks, weight, bias)``
+    compute the pre-norm volume: by default :func:`plane_conv3d` (concatenated)
+    and :func:`plane_deconv3d` (see :mod:`pvamvs.models.chunk_scan` for the
+    traced-loop versions, which take the whole volume)."""
+    conv3d = conv3d or (lambda x, w, s, b: _whole(plane_conv3d(x, w, s, b)))
+    deconv3d = deconv3d or plane_deconv3d
     if isinstance(block, nn.Sequential):  # deconv3d: ConvTranspose3d, norm, ReLU
-        x = chunks
         weight, norm = block[0].weight, block[1]
         weight = weight if gain == 1.0 else weight * gain
         if isinstance(norm, nn.GroupNorm):
-            return F.relu(plane_group_norm(plane_deconv3d(x, weight), norm))
+            return F.relu(plane_group_norm(deconv3d(chunks, weight, None), norm))
         scale, shift = bn_affine(norm)
-        return F.relu(plane_deconv3d(x, weight * scale.view(1, -1, 1, 1, 1), shift))
+        return F.relu(deconv3d(chunks, weight * scale.view(1, -1, 1, 1, 1), shift))
     weight, stride, bias, norm = _block_conv(block, gain)
-    parts = plane_conv3d(chunks, weight, stride, bias)
-    x = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
+    x = conv3d(chunks, weight, stride, bias)
     return F.relu(x if norm is None else plane_group_norm(x, norm))

@@ -9,7 +9,9 @@ from pvamvs.models.aggregation import GatedAggregation, PixelGate, ReleasedVoxel
 from pvamvs.models.config import ModelConfig
 from pvamvs.models.features import FeatureNet, UNetDS2GN
 from pvamvs.models.heads import photometric_confidence, soft_argmin
-from pvamvs.models.layers import ChunkOrder, active_formulation
+from pvamvs.models.chunk_scan import StreamConv, assemble, initial_states, stream_step
+from pvamvs.models.traced_loops import traced_loop, traced_scan
+from pvamvs.models.layers import ChunkOrder, StreamedParts, active_formulation, stream_conv
 from pvamvs.models.regularization import CostRegNet, RegNetUS0GN
 from pvamvs.models.warping import sweep_grid, warp_features, warp_planes
 
@@ -41,6 +43,10 @@ class DepthNet(nn.Module):
         # planes formulation: warp and aggregate each depth plane on its own
         # within a chunk (see forward_planes); False warps a chunk at once
         self.warp_per_plane = True
+        # Set by the exporter to a list while it traces: loops (the chunk
+        # stream, the feature net over views) are then kept as ONNX Scan/Loop
+        # (pvamvs.models.traced_loops); None unrolls them.
+        self.traced_loops: list | None = None
         if config.arch == "mvsnet":
             self.feature = FeatureNet()
             self.cost_regularization = CostRegNet()
@@ -135,28 +141,15 @@ class DepthNet(nn.Module):
             # execution order) never holds the whole 32-channel volume
             for d0, d1 in bounds:
                 dv = order.tie(depth_values[:, d0:d1])
-                dk = dv.shape[1]
-                dv = dv.unsqueeze(0).expand(num_src, b, dk).reshape(num_src * b, dk)
-                grid = sweep_grid(rot, trans, dv, h, w, feats)
-                if d1 is None or not self.warp_per_plane:
-                    warped = warp_planes(srcs, grid).view(num_src, b, c, dk, h, w)
-                    volume = self.aggregation.forward_batched(ref, warped, num_src)  # / gain: [B, C, Dk, h, w]
-                    yield volume.transpose(1, 2)  # depth-major [B, Dk, C, h, w]
-                    continue
-                # One plane at a time: onnxruntime's GridSample is ~25% faster per
-                # sample on one plane's grid than on several, and the plane's
-                # warped features are aggregated while still in cache; the planes
-                # are stacked depth-major directly (no transpose of the chunk).
-                grid = grid.view(num_src * b, d1 - d0, h, w, 2)
-                planes_k = []
-                for k in range(d1 - d0):
-                    warped = warp_planes(srcs, grid[:, k]).view(num_src, b, c, h, w)
-                    planes_k.append(self.aggregation.forward_batched(ref, warped, num_src))
-                yield torch.stack(planes_k, 1)  # depth-major [B, Dk, C, h, w]
+                dk = dv.shape[1] if d1 is None else d1 - d0
+                yield self._chunk_volume(ref, srcs, rot, trans, dv, num_src, dk, d1 is not None and self.warp_per_plane)
 
         gain = self.aggregation.batched_gain(num_src)
         planes = d if isinstance(d, int) else None
-        cost = self.cost_regularization.forward_planes(chunks(), gain, planes, order) * float(self.config.cost_sign)
+        stream = chunks()
+        if self.traced_loops is not None and len(bounds) > 1 and isinstance(d, int) and d % step == 0:
+            stream = self._scanned_stream(ref, srcs, rot, trans, depth_values, num_src, step, d, gain)
+        cost = self.cost_regularization.forward_planes(stream, gain, planes, order, self.traced_loops) * float(self.config.cost_sign)
         # softmax over D spelled out: onnxruntime's Softmax on a non-last axis transposes twice
         e = torch.exp(cost - cost.amax(dim=1, keepdim=True))
         prob = e / e.sum(dim=1, keepdim=True)
@@ -165,6 +158,39 @@ class DepthNet(nn.Module):
             "confidence": photometric_confidence(prob),
             "prob": prob,
         }
+
+    def _chunk_volume(self, ref, srcs, rot, trans, dv, num_src: int, dk, per_plane: bool) -> torch.Tensor:
+        """The aggregated cost of the planes ``dv`` [B, Dk], depth-major [B, Dk, C, h, w]
+        (divided by the aggregation's gain). ``srcs``/``rot``/``trans``: all
+        sources as one batch [S*B, ...]. ``per_plane``: warp and aggregate one
+        plane at a time (onnxruntime's GridSample is ~25% faster per sample on one
+        plane's grid, and the warped features are aggregated while in cache)."""
+        b, c, h, w = ref.shape
+        dv = dv.unsqueeze(0).expand(num_src, b, dk).reshape(num_src * b, dk)
+        grid = sweep_grid(rot, trans, dv, h, w, ref)
+        if not per_plane:
+            warped = warp_planes(srcs, grid).view(num_src, b, c, dk, h, w)
+            return self.aggregation.forward_batched(ref, warped, num_src).transpose(1, 2)
+        grid = grid.view(num_src * b, dk, h, w, 2)
+        planes_k = []
+        for k in range(dk):
+            warped = warp_planes(srcs, grid[:, k]).view(num_src, b, c, h, w)
+            planes_k.append(self.aggregation.forward_batched(ref, warped, num_src))
+        return torch.stack(planes_k, 1)  # stacked depth-major: no transpose of the chunk
+
+    def _scanned_stream(self, ref, srcs, rot, trans, depth_values, num_src: int, dk: int, d: int, gain: float) -> StreamedParts:
+        """The chunk stream as one traced Scan over the D/Dk chunks (see
+        :mod:`pvamvs.models.chunk_scan`): the exported graph's size does not grow with D."""
+        convs = [StreamConv(*stream_conv(blk, gain)) for blk in self.cost_regularization.streamed_blocks()]
+        per_plane = self.warp_per_plane
+
+        def step(states, dv, ref_, srcs_, rot_, trans_):
+            return stream_step(convs, states, self._chunk_volume(ref_, srcs_, rot_, trans_, dv, num_src, dk, per_plane))
+
+        b, _, h, w = ref.shape
+        init = initial_states(convs, b, dk, h, w, ref)
+        out = traced_scan(self.traced_loops, step, depth_values.reshape(b, d // dk, dk), [ref, srcs, rot, trans], init, len(convs))
+        return StreamedParts(assemble(convs, out[:len(init)], out[len(init):], b, h, w, d))
 
     def forward_cached(self, images, src_rot, src_trans, depth_values, cached_features, feature_given) -> dict[str, torch.Tensor]:
         """:meth:`forward_planes` with a feature cache (the format-2 graph).
@@ -176,6 +202,11 @@ class DepthNet(nn.Module):
         b = images.shape[0]
         todo = torch.logical_not(feature_given)
         compute = torch.nonzero(todo).reshape(-1)  # [M]
+        if self.traced_loops is not None:
+            feats = self._looped_features(images, compute, cached_features)
+            out = self.forward_planes(images, src_rot, src_trans, depth_values, features=feats)
+            out["features"] = feats
+            return out
         reuse = torch.nonzero(feature_given).reshape(-1)  # [K], M + K = N
         computed = self.per_view_features(images.index_select(1, compute), int(images.shape[1]))  # [B, M, C, h, w]
         c, h, w = computed.shape[2], computed.shape[3], computed.shape[4]
@@ -188,6 +219,24 @@ class DepthNet(nn.Module):
         out = self.forward_planes(images, src_rot, src_trans, depth_values, features=feats)
         out["features"] = feats
         return out
+
+    def _looped_features(self, images, compute, cached_features) -> torch.Tensor:
+        """Every view's features [B, N, C, H/4, W/4]: the cached ones, and the
+        views ``compute`` [M] (M may be 0) through the feature net one at a time
+        (one image's full-resolution activations alive at a time), as one traced
+        Loop whose state is the features so far."""
+        b, n = images.shape[0], int(images.shape[1])
+        # the default cache [1, N, C, 1, 1] broadcasts to the feature size
+        start = cached_features.expand(b, n, cached_features.shape[2], images.shape[3] // 4, images.shape[4] // 4)
+
+        def step(j, states, images_, compute_):
+            jj = j.reshape(1)
+            f = self.features(images_.index_select(1, compute_.index_select(0, jj)))  # [B, 1, C, h, w]
+            slot = torch.arange(n, dtype=compute_.dtype).view(1, n, 1, 1, 1) == compute_.index_select(0, jj).view(1, 1, 1, 1, 1)
+            return [torch.where(slot, f, states[0])]
+
+        (feats,) = traced_loop(self.traced_loops, step, compute, [images, compute], [start])
+        return feats
 
     def state_dict_for_checkpoint(self) -> dict:
         """Keys as in the public checkpoints (``volumegate.*``, not ``aggregation.volumegate.*``)."""

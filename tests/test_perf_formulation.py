@@ -173,14 +173,41 @@ def test_format2_signature_and_defaults(format2):
     assert depth.shape == (1, 16, 24) and feats.shape == (1, 3, 32, 16, 24)
 
 
+def _nodes(graph):
+    """Every node of a graph and of its subgraphs (Scan and Loop bodies)."""
+    for node in graph.node:
+        yield node
+        for attr in node.attribute:
+            if attr.type == onnx.AttributeProto.GRAPH:
+                yield from _nodes(attr.g)
+
+
 def test_planes_graph_warps_each_plane_once_and_copies_none_through_an_if(format2):
-    """One GridSample per depth plane, and each plane aggregated without a depth axis:
-    squeezing that (dynamic) axis from the result exports as an If, which onnxruntime
-    runs as a copy of the plane."""
-    _, path = format2
-    ops = collections.Counter(n.op_type for n in onnx.load(str(path)).graph.node)
-    assert ops["GridSample"] == 16
+    """One GridSample per depth plane of a chunk, in the one Scan over the chunks,
+    and each plane aggregated without a depth axis: squeezing that (dynamic) axis
+    from the result exports as an If, which onnxruntime runs as a copy of the plane."""
+    net, path = format2
+    graph = onnx.load(str(path)).graph
+    ops = collections.Counter(n.op_type for n in _nodes(graph))
+    assert [n.op_type for n in graph.node].count("Scan") == 1
+    assert ops["GridSample"] == net.plane_chunk
     assert ops["If"] == 0
+
+
+def test_graph_size_does_not_grow_with_d_or_n(tmp_path):
+    """The chunk stream is one Scan and the feature net one Loop: more depth
+    planes add only the regulariser's deeper chunks, more views nothing."""
+    sizes = {}
+    for views, depth in [(3, 16), (3, 32), (5, 32)]:
+        torch.manual_seed(0)
+        net = build_model(ModelConfig(arch="vamvsnet", views=views, depths=(depth,), cost_sign=-1)).eval()
+        export_onnx(net, tmp_path / f"m{views}_{depth}.onnx", views, (depth,))
+        graph = onnx.load(str(tmp_path / f"m{views}_{depth}.onnx")).graph
+        sizes[views, depth] = sum(1 for _ in _nodes(graph))
+        ops = collections.Counter(n.op_type for n in _nodes(graph))
+        assert ops["GridSample"] == net.plane_chunk and ops["Loop"] == 1
+    assert sizes[5, 32] == sizes[3, 32]
+    assert sizes[3, 32] < 1.2 * sizes[3, 16]
 
 
 @pytest.mark.parametrize("given", [[True, True, True], [False, True, False], [True, False, False]])
