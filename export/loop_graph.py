@@ -4,8 +4,7 @@ and ``Loop`` nodes whose bodies are the steps, each traced once on its own.
 A body is traced with every axis of its inputs and outputs dynamic; its outer
 inputs then become references to the main graph's tensors (ONNX subgraphs see
 their parent's names), everything else in it is renamed under the loop's tag
-so that names stay unique across the model, and its weights move to the main
-graph's initializers.
+so that names stay unique across the model (its weights stay in it).
 """
 from __future__ import annotations
 
@@ -52,9 +51,9 @@ def _any_shape(vi: onnx.ValueInfoProto) -> onnx.ValueInfoProto:
     return helper.make_tensor_value_info(vi.name, t.elem_type, [None] * len(t.shape.dim))
 
 
-def _graft(model: onnx.ModelProto, body: onnx.GraphProto, outer_names: dict[str, str], prefix: str) -> None:
-    """Rename ``body`` in place (outer inputs to the parent's names, the rest
-    under ``prefix``) and move its initializers to the main graph."""
+def _graft(body: onnx.GraphProto, outer_names: dict[str, str], prefix: str) -> None:
+    """Rename ``body`` in place: outer inputs to the parent's names, the rest
+    (its weights included) under ``prefix``."""
 
     def rename(name: str) -> str:
         return name if name == "" else outer_names.get(name, prefix + name)
@@ -65,10 +64,10 @@ def _graft(model: onnx.ModelProto, body: onnx.GraphProto, outer_names: dict[str,
         node.name = prefix + node.name
     for vi in list(body.input) + list(body.output):
         vi.name = rename(vi.name)
+    # The body keeps its weights: onnxruntime gives a subgraph's convs its
+    # blocked-layout (NCHWc) kernels only for initializers of that subgraph.
     for init in body.initializer:
         init.name = rename(init.name)
-    model.graph.initializer.extend(body.initializer)
-    del body.initializer[:]
     del body.value_info[:]
 
 
@@ -92,7 +91,7 @@ def insert_loops(model: onnx.ModelProto, specs: list[LoopSpec], owner: torch.nn.
         body = trace_body(spec, owner, opset)
         names = [i.name for i in body.input]
         prefix = f"{tag}/"
-        _graft(model, body, dict(zip(names[n + 1:], outer)), prefix)
+        _graft(body, dict(zip(names[n + 1:], outer)), prefix)
         inputs = [_any_shape(vi) for vi in body.input[:n + 1]]
         outputs = [_any_shape(vi) for vi in body.output]
         if spec.kind == "loop":  # (iteration, condition, *states) -> (condition, *states)

@@ -28,9 +28,9 @@ from pvamvs.core.onnx_contract import (
     check_fusion_conf,
 )
 from pvamvs.export.loop_graph import insert_loops
-from pvamvs.models.traced_loops import PLACEHOLDER_DOMAIN
 from pvamvs.models.layers import FORMULATIONS, export_formulation
 from pvamvs.models.network import DepthNet
+from pvamvs.models.traced_loops import PLACEHOLDER_DOMAIN
 
 OPSET = 17
 

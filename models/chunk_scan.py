@@ -24,10 +24,13 @@ planes; ``K = D / Dk`` chunks; scan outputs are ``[K, B, Dk', Co, H', W']``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import torch
+import torch.nn.functional as F
 
 from pvamvs.models.layers import conv_tap_weights, deconv_finish, deconv_phase_weights, deconv_taps, plane_taps
 from pvamvs.models.traced_loops import traced_scan, untraced
+
 
 @dataclass
 class StreamConv:
@@ -52,7 +55,7 @@ def initial_states(convs: list[StreamConv], b, dk: int, h, w, like: torch.Tensor
     for conv in convs:
         co = conv.channels
         if conv.stride == 1:
-            states.append(torch.zeros(b, dk, 3, co, h, w, dtype=like.dtype, device=like.device))
+            states.append(torch.zeros(b * dk, 3 * co, h, w, dtype=like.dtype, device=like.device))
             states.append(torch.zeros(b, 1, co, h, w, dtype=like.dtype, device=like.device))
         else:
             states.append(torch.zeros(b, 1, co, (h - 1) // 2 + 1, (w - 1) // 2 + 1, dtype=like.dtype, device=like.device))
@@ -60,28 +63,34 @@ def initial_states(convs: list[StreamConv], b, dk: int, h, w, like: torch.Tensor
 
 
 def _finish(cur: torch.Tensor, before: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
-    """A stride-1 chunk from its taps and its neighbours' boundary planes."""
+    """A stride-1 chunk from its taps [B, Dk, 3, Co, H, W] and its neighbours' boundary planes."""
     t0, t1, t2 = cur[:, :, 0], cur[:, :, 1], cur[:, :, 2]
     return t1 + torch.cat([before, t0[:, :-1]], 1) + torch.cat([t2[:, 1:], after], 1)
 
 
 def stream_step(convs: list[StreamConv], states: list[torch.Tensor], chunk: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """One chunk [B, Dk, C, H, W] through every conv: (new states, one output chunk per conv)."""
+    """One chunk [B, Dk, C, H, W] through every conv: (new states, one output chunk per conv).
+
+    A stride-1 conv's state keeps its taps as the conv produced them,
+    [B*Dk, 3*Co, H, W]: a loop's state or output that is a reshape would be
+    copied into the loop's buffers each step, a conv's output is written there."""
     new: list[torch.Tensor] = []
     outs: list[torch.Tensor] = []
+    b, dk, ci, h, w = chunk.shape
     i = 0
     for conv in convs:
         weight, bias = conv.tap_weights()
+        co = conv.channels
         if conv.stride == 1:
-            cur, before = states[i], states[i + 1]
+            raw_prev, before = states[i], states[i + 1]
             i += 2
-            y = plane_taps(chunk, weight, 3, bias=bias)
-            outs.append(_finish(cur, before, y[:, :1, 2]))
-            new += [y, cur[:, -1:, 0]]
+            raw = F.conv2d(chunk.reshape(b * dk, ci, h, w), weight, bias, padding=1)
+            cur = raw_prev.reshape(b, dk, 3, co, h, w)
+            outs.append(_finish(cur, before, raw.reshape(b, dk, 3, co, h, w)[:, :1, 2]))
+            new += [raw, cur[:, -1:, 0]]
         else:
             before = states[i]
             i += 1
-            b, dk, ci, h, w = chunk.shape
             y = plane_taps(chunk.reshape(b, dk // 2, 2 * ci, h, w), weight, 2, stride=2, bias=bias)
             first, second = y[:, :, 0], y[:, :, 1]
             outs.append(first + torch.cat([before, second[:, :-1]], 1))
@@ -89,7 +98,7 @@ def stream_step(convs: list[StreamConv], states: list[torch.Tensor], chunk: torc
     return new, outs
 
 
-def assemble(convs: list[StreamConv], states: list[torch.Tensor], scans: list[torch.Tensor], b, h, w, planes: int) -> list[torch.Tensor]:
+def assemble(convs: list[StreamConv], states: list[torch.Tensor], scans: list[torch.Tensor], b, dk: int, h, w, planes: int) -> list[torch.Tensor]:
     """The whole pre-norm output volumes [B, D', Co, H', W'] from the scan outputs
     and the final states (stride-1 blocks: the first output is the dummy, the last
     chunk is finished here). ``b``, ``h``, ``w``: the chunks' batch and plane size
@@ -98,9 +107,11 @@ def assemble(convs: list[StreamConv], states: list[torch.Tensor], scans: list[to
     out: list[torch.Tensor] = []
     i = 0
     for conv, scan in zip(convs, scans):
+        co = conv.channels
         if conv.stride == 1:
-            cur, before = states[i], states[i + 1]
+            raw, before = states[i], states[i + 1]
             i += 2
+            cur = raw.reshape(b, dk, 3, co, h, w)
             last = _finish(cur, before, torch.zeros_like(cur[:, :1, 2]))
             scan = torch.cat([scan[1:], last.unsqueeze(0)], 0)
             d, ho, wo = planes, h, w
@@ -108,7 +119,7 @@ def assemble(convs: list[StreamConv], states: list[torch.Tensor], scans: list[to
             i += 1
             d, ho, wo = planes // 2, (h - 1) // 2 + 1, (w - 1) // 2 + 1
         # [K, B, Dk', Co, H', W'] -> [B, D', Co, H', W']
-        out.append(scan.transpose(0, 1).reshape(b, d, conv.channels, ho, wo))
+        out.append(scan.transpose(0, 1).reshape(b, d, co, ho, wo))
     return out
 
 
@@ -126,7 +137,7 @@ def scanned_conv3d(loops: list | None, d: int, dk: int):
             return stream_step([conv], states, chunk)
 
         out = traced_scan(loops, step, volume.reshape(b, d // dk, dk, c, h, w), [], init, 1)
-        return assemble([conv], out[:len(init)], out[len(init):], b, h, w, d)[0]
+        return assemble([conv], out[:len(init)], out[len(init):], b, dk, h, w, d)[0]
 
     return conv3d
 
@@ -142,15 +153,20 @@ def scanned_deconv3d(loops: list | None, d: int, dk: int):
         co = int(weight.shape[1])
         wcat, bcat = untraced(deconv_phase_weights, weight, bias)
         b, c, h, w = volume.shape[0], volume.shape[2], volume.shape[3], volume.shape[4]
-        init = [torch.zeros(b, dk, 3, 4 * co, h, w, dtype=volume.dtype, device=volume.device)]
+        # the state: the previous chunk's taps as the conv produced them, [B*Dk, 12*Co, H, W]
+        init = [torch.zeros(b * dk, 12 * co, h, w, dtype=volume.dtype, device=volume.device)]
+
+        def taps(raw):  # sizes from raw itself: the step is traced on its own
+            return raw.reshape(raw.shape[0] // dk, dk, 3, 4 * co, raw.shape[2], raw.shape[3])
 
         def step(states, chunk):
-            y = deconv_taps(chunk, wcat, bcat, co)
-            return [y], [deconv_finish(states[0], y[:, :1, 0], co)]
+            raw = deconv_taps(chunk, wcat, bcat, co, raw=True)
+            # the output as pixel_shuffle leaves it, [B*2Dk, Co, 2H, 2W] (reshaped after the loop)
+            return [raw], [deconv_finish(taps(states[0]), taps(raw)[:, :1, 0], co, raw=True)]
 
         (cur, scan) = traced_scan(loops, step, volume.reshape(b, d // dk, dk, c, h, w), [], init, 1)
-        last = deconv_finish(cur, torch.zeros_like(cur[:, :1, 0]), co)
-        whole = torch.cat([scan[1:], last.unsqueeze(0)], 0)  # [K, B, 2Dk, Co, 2H, 2W]
-        return whole.transpose(0, 1).reshape(b, 2 * d, co, 2 * h, 2 * w)
+        last = deconv_finish(taps(cur), torch.zeros_like(taps(cur)[:, :1, 0]), co, raw=True)
+        whole = torch.cat([scan[1:], last.unsqueeze(0)], 0)  # [K, B*2Dk, Co, 2H, 2W]
+        return whole.reshape(d // dk, b, 2 * dk, co, 2 * h, 2 * w).transpose(0, 1).reshape(b, 2 * d, co, 2 * h, 2 * w)
 
     return deconv3d

@@ -373,21 +373,25 @@ def plane_deconv3d(x, weight: torch.Tensor, bias: torch.Tensor | None = None) ->
     return _whole(out)
 
 
-def deconv_taps(c: torch.Tensor, wcat: torch.Tensor, bcat: torch.Tensor | None, co: int) -> torch.Tensor:
-    """The phase-packed taps of a chunk [B, Dk, Ci, H, W] -> [B, Dk, 3, 4Co, H, W]."""
+def deconv_taps(c: torch.Tensor, wcat: torch.Tensor, bcat: torch.Tensor | None, co: int, raw: bool = False) -> torch.Tensor:
+    """The phase-packed taps of a chunk [B, Dk, Ci, H, W] -> [B, Dk, 3, 4Co, H, W]
+    (``raw``: as the conv leaves them, [B*Dk, 12Co, H, W])."""
     b, d, ci, h, w = c.shape
     xp = F.pad(c.reshape(b * d, ci, h, w), (0, 1, 0, 1))
-    return F.conv2d(xp, wcat, bcat).reshape(b, d, 3, co * 4, h, w)
+    y = F.conv2d(xp, wcat, bcat)
+    return y if raw else y.reshape(b, d, 3, co * 4, h, w)
 
 
-def deconv_finish(y: torch.Tensor, nxt: torch.Tensor, co: int) -> torch.Tensor:
+def deconv_finish(y: torch.Tensor, nxt: torch.Tensor, co: int, raw: bool = False) -> torch.Tensor:
     """A chunk's transposed-conv output [B, 2Dk, Co, 2H, 2W] from its taps and
-    the next chunk's first tap-0 plane ``nxt`` (zeros after the last chunk)."""
+    the next chunk's first tap-0 plane ``nxt`` (zeros after the last chunk);
+    ``raw``: as pixel_shuffle leaves it, [B*2Dk, Co, 2H, 2W]."""
     b, d, _, _, h, w = y.shape
     even = y[:, :, 1]
     odd = y[:, :, 2] + torch.cat([y[:, 1:, 0], nxt], 1)
     both = torch.stack([even, odd], 2).reshape(b * d * 2, co * 4, h, w)
-    return F.pixel_shuffle(both, 2).reshape(b, d * 2, co, 2 * h, 2 * w)
+    out = F.pixel_shuffle(both, 2)
+    return out if raw else out.reshape(b, d * 2, co, 2 * h, 2 * w)
 
 
 def split_planes(x: torch.Tensor, planes: int | None, step: int) -> list[torch.Tensor]:

@@ -6,13 +6,13 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from pvamvs.models.aggregation import GatedAggregation, PixelGate, ReleasedVoxelGate, VarianceAggregation, VoxelGate
+from pvamvs.models.chunk_scan import StreamConv, assemble, initial_states, stream_step
 from pvamvs.models.config import ModelConfig
 from pvamvs.models.features import FeatureNet, UNetDS2GN
 from pvamvs.models.heads import photometric_confidence, soft_argmin
-from pvamvs.models.chunk_scan import StreamConv, assemble, initial_states, stream_step
-from pvamvs.models.traced_loops import traced_loop, traced_scan
 from pvamvs.models.layers import ChunkOrder, StreamedParts, active_formulation, stream_conv
 from pvamvs.models.regularization import CostRegNet, RegNetUS0GN
+from pvamvs.models.traced_loops import traced_loop, traced_scan
 from pvamvs.models.warping import sweep_grid, warp_features, warp_planes
 
 # Depth planes per chunk of the "planes" formulation's cost volume: small
@@ -190,7 +190,7 @@ class DepthNet(nn.Module):
         b, _, h, w = ref.shape
         init = initial_states(convs, b, dk, h, w, ref)
         out = traced_scan(self.traced_loops, step, depth_values.reshape(b, d // dk, dk), [ref, srcs, rot, trans], init, len(convs))
-        return StreamedParts(assemble(convs, out[:len(init)], out[len(init):], b, h, w, d))
+        return StreamedParts(assemble(convs, out[:len(init)], out[len(init):], b, dk, h, w, d))
 
     def forward_cached(self, images, src_rot, src_trans, depth_values, cached_features, feature_given) -> dict[str, torch.Tensor]:
         """:meth:`forward_planes` with a feature cache (the format-2 graph).
