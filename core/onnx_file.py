@@ -20,7 +20,7 @@ from pvamvs.core.errors import InputError
 STANDARD_DOMAINS = ("", "ai.onnx")
 
 # ModelProto
-_M_OPSET, _M_GRAPH, _M_FUNCTIONS = 8, 7, 25
+_M_OPSET, _M_GRAPH, _M_FUNCTIONS, _M_METADATA = 8, 7, 25, 14
 # OperatorSetIdProto / StringStringEntryProto
 _OPSET_DOMAIN, _KEY, _VALUE = 1, 1, 2
 # GraphProto
@@ -96,6 +96,7 @@ class OnnxFileReport:
 
     domains: set[str] = field(default_factory=set)
     external_locations: list[str] = field(default_factory=list)
+    metadata: dict[str, str] = field(default_factory=dict)  # metadata_props (pva.*)
 
 
 class _Walker:
@@ -114,6 +115,17 @@ class _Walker:
                 self.graph(v[0], v[1], depth=0)
             elif num == _M_FUNCTIONS:
                 self.function(*v)
+            elif num == _M_METADATA:
+                self.metadata(*v)
+
+    def metadata(self, start: int, end: int) -> None:
+        key = value = ""
+        for num, wire, v in _fields(self.buf, start, end):
+            if wire == 2 and num == _KEY:
+                key = _text(self.buf, v)
+            elif wire == 2 and num == _VALUE:
+                value = _text(self.buf, v)
+        self.report.metadata[key] = value
 
     def opset(self, start: int, end: int) -> None:
         domain = ""

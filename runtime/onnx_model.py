@@ -28,7 +28,9 @@ from pvamvs.core.onnx_contract import (
     check_graph_shapes,
 )
 from pvamvs.core.onnx_file import inspect_onnx_file
-from pvamvs.runtime.providers import choose_providers
+from pvamvs.runtime.device_io import DeviceBank, take_graph
+from pvamvs.runtime.graph_choice import choose_graph
+from pvamvs.runtime.providers import CUDA, choose_providers, is_gpu, provider_names, session_providers
 from pvamvs.runtime.session_cache import create_session, default_cache_dir
 
 USE_DEFAULT: Any = object()  # cache_dir not given: the user cache folder (runtime.session_cache)
@@ -61,14 +63,28 @@ class DepthModel:
     depend on the others: its images' features come from the cache only when
     that very image was seen before, in any thread (the ~1e-6 difference above).
     :meth:`clear_feature_cache` drops the cached features (e.g. between scenes).
+
+    ``graph``: which formulation to load (:mod:`pvamvs.runtime.graph_choice`):
+    "auto" picks the provider's (the GPU providers take ``NAME.reference.onnx``
+    when it lies beside ``NAME.onnx``); :attr:`graph`, :attr:`precision` and
+    :meth:`describe` say what was loaded and why.
+
+    ``io_binding`` (default: on for the GPU providers): graph inputs and cached
+    features stay on the device between calls (:mod:`pvamvs.runtime.device_io`);
+    each image is uploaded once and a graph call gathers its inputs there. The
+    results are those of plain runs (the gathered tensors are exact copies).
     """
 
-    def __init__(self, path: str | os.PathLike, provider: str = "auto", threads: int = 0, feature_cache: int = 32, cache_dir: str | None = USE_DEFAULT):
+    def __init__(self, path: str | os.PathLike, provider: str = "auto", threads: int = 0, feature_cache: int = 32, cache_dir: str | None = USE_DEFAULT,
+                 graph: str = "auto", io_binding: bool | None = None):
         t0 = time.perf_counter()
-        self.path = os.fspath(path)
-        if not os.path.isfile(self.path):
-            raise InputError(self.path, "no such model file")
-        inspect_onnx_file(self.path)  # before onnxruntime reads anything the file points to
+        self.requested_path = os.fspath(path)
+        if not os.path.isfile(self.requested_path):
+            raise InputError(self.requested_path, "no such model file")
+        inspect_onnx_file(self.requested_path)  # before onnxruntime reads anything the file points to
+        providers = choose_providers(provider)
+        choice = choose_graph(self.requested_path, providers[0], graph)
+        self.path, self.graph, self.precision, self.graph_note = choice.path, choice.graph, choice.precision, choice.note
         opts = ort.SessionOptions()
         if threads:
             opts.intra_op_num_threads = int(threads)
@@ -78,7 +94,7 @@ class DepthModel:
         try:
             self.sha256 = file_sha256(self.path)
             cache = default_cache_dir() if cache_dir is USE_DEFAULT else cache_dir
-            self.session, self.graph_source = create_session(ort, self.path, self.sha256, opts, choose_providers(provider), cache)
+            self.session, self.graph_source = create_session(ort, self.path, self.sha256, opts, session_providers(providers, cache), cache)
         except InputError:
             raise
         except Exception as e:
@@ -107,13 +123,27 @@ class DepthModel:
         self._features: OrderedDict[bytes, np.ndarray] = OrderedDict()
         self._features_lock = threading.Lock()
         self.feature_stats = {"computed": 0, "reused": 0}
+        self.on_gpu = is_gpu(self.provider)
+        self.io_binding = self.on_gpu if io_binding is None else bool(io_binding)
+        self._banks: dict[tuple, DeviceBank] = {}
+        if self.io_binding:
+            self.device = "cuda" if self.on_gpu else "cpu"
+            # the gather graph runs where the model's tensors are: CUDA (also under TensorRT) or CPU
+            take_providers = [CUDA] if self.on_gpu else provider_names(self.session.get_providers())[-1:]
+            self._take = ort.InferenceSession(take_graph(), _quiet_options(), providers=take_providers)
         self.load_seconds = time.perf_counter() - t0
 
     def describe(self) -> str:
         """One line for the user: what the model is and how it was loaded."""
         depths = ",".join(map(str, self.info.depths))
-        return (f"{self.path}: {self.info.arch}, N={self.views}, D={depths}; provider {self.provider}, "
-                f"loaded in {self.load_seconds:.1f} s (graph: {self.graph_source})")
+        bound = ", inputs and features kept on the device" if self.io_binding else ""
+        return (f"{self.path}: {self.info.arch}, N={self.views}, D={depths}, {self.precision}; provider {self.provider}{bound}, "
+                f"graph {self.graph_note}, loaded in {self.load_seconds:.1f} s ({self.graph_source})")
+
+    def graph_record(self) -> dict:
+        """What the run summary records of the loaded graph."""
+        return {"file": self.path, "formulation": self.graph, "precision": self.precision, "why": self.graph_note,
+                "io_binding": self.io_binding}
 
     @property
     def views(self) -> int:
@@ -134,6 +164,54 @@ class DepthModel:
         """Forget every cached feature map (memory back; results unchanged)."""
         with self._features_lock:
             self._features.clear()
+            self._banks.clear()
+
+    def _bank(self, kind: str, shape: tuple) -> DeviceBank:
+        """The device bank of ``kind`` ("images" or "features") for tensors of ``shape`` (caller holds the lock)."""
+        key = (kind, shape)
+        if key not in self._banks:
+            self._banks[key] = DeviceBank(ort, self._take, self.device, max(self.feature_cache_size, self.views))
+        return self._banks[key]
+
+    def _run_bound(self, rot: np.ndarray, trans: np.ndarray, depth_values: np.ndarray, images: list[np.ndarray]):
+        """:meth:`run` / :meth:`_run_cached` with the images and features on the device."""
+        keys = [_image_key(im) for im in images]
+        h, w = images[0].shape[:2]
+        binding = self.session.io_binding()
+        with self._features_lock:
+            bank = self._bank("images", (h, w))
+            new = list(dict.fromkeys(k for k in keys if k not in bank))
+            upload = None
+            if new:
+                first = {k: im for k, im in zip(reversed(keys), reversed(images))}
+                stack = np.stack([first[k].transpose(2, 0, 1) for k in new])[None].astype(np.float32)
+                upload = ort.OrtValue.ortvalue_from_numpy(np.ascontiguousarray(stack), self.device, 0)
+            binding.bind_ortvalue_input("images", bank.take(keys, upload, [(k, i) for i, k in enumerate(new)]))
+            given = np.zeros(len(keys), bool)
+            if self.caches_features:
+                feats = self._bank("features", (h // FEATURE_STRIDE, w // FEATURE_STRIDE))
+                given = np.array([k in feats for k in keys])
+                if given.any():
+                    known = next(k for k in keys if k in feats)
+                    binding.bind_ortvalue_input(CACHED_FEATURES, feats.take([k if k in feats else known for k in keys]))
+                    binding.bind_ortvalue_input(FEATURE_GIVEN, ort.OrtValue.ortvalue_from_numpy(given))
+        for name, value in (("src_rot", rot), ("src_trans", trans), ("depth_values", depth_values)):
+            binding.bind_cpu_input(name, np.ascontiguousarray(value, dtype=np.float32))
+        binding.bind_output("depth", "cpu")
+        binding.bind_output("confidence", "cpu")
+        if self.caches_features:
+            binding.bind_output(FEATURES, self.device, 0)
+        self.session.run_with_iobinding(binding)
+        outs = binding.get_outputs()
+        depth, conf = outs[0].numpy(), outs[1].numpy()
+        if self.caches_features:
+            with self._features_lock:
+                feats = self._bank("features", (h // FEATURE_STRIDE, w // FEATURE_STRIDE))
+                add = list({k: i for i, (k, g) in reversed(list(enumerate(zip(keys, given)))) if not g and k not in feats}.items())
+                feats.take([], outs[2], add, want=False)
+                self.feature_stats["reused"] += int(given.sum())
+                self.feature_stats["computed"] += int((~given).sum())
+        return depth, conf
 
     def _run_cached(self, batch: np.ndarray, rot: np.ndarray, trans: np.ndarray, depth_values: np.ndarray, images: list[np.ndarray]):
         """:meth:`run` for one reference, feeding back the features of images seen before."""
@@ -189,15 +267,23 @@ class DepthModel:
             raise ValueError(f"the model takes D in {self.info.depths}, got {len(depth_values)}")
         feat_cams = [c.scaled(1.0 / FEATURE_STRIDE) for c in cameras]
         rel = [relative_projection(feat_cams[0], c) for c in feat_cams[1:]]
-        batch = np.stack([im.transpose(2, 0, 1) for im in images])[None]
-        args = (
-            batch,
+        geometry = (
             np.stack([r for r, _ in rel])[None],
             np.stack([t for _, t in rel])[None],
             np.asarray(depth_values, dtype=np.float32)[None],
         )
-        depth, conf = self._run_cached(*args, images) if self.caches_features else self.run(*args)
+        if self.io_binding:
+            depth, conf = self._run_bound(*geometry, images)
+        else:
+            args = (np.stack([im.transpose(2, 0, 1) for im in images])[None], *geometry)
+            depth, conf = self._run_cached(*args, images) if self.caches_features else self.run(*args)
         return DepthResult(depth[0], conf[0], feat_cams[0])
+
+
+def _quiet_options() -> Any:
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    return opts
 
 
 def _image_key(image: np.ndarray) -> bytes:

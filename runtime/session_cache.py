@@ -12,6 +12,10 @@ renamed, so a crash never leaves half a file; one that fails to load is ignored
 and replaced. ``PVA_CACHE_DIR`` chooses the folder (default
 ``$XDG_CACHE_HOME/pvamvsnet`` or ``~/.cache/pvamvsnet``); ``PVA_CACHE_DIR=off``
 turns caching off.
+
+With TensorRT the graph is not saved (onnxruntime cannot write a graph holding
+TensorRT's compiled nodes); TensorRT's own engine cache, in ``CACHE/trt``
+(:func:`pvamvs.runtime.providers.session_providers`), saves the engine build instead.
 """
 from __future__ import annotations
 
@@ -51,13 +55,23 @@ def cache_key(model_sha256: str, providers: list[str], ort_version: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
-def create_session(ort: Any, path: str, model_sha256: str, options: Any, providers: list[str], cache_dir: str | None) -> tuple[Any, str]:
+def create_session(ort: Any, path: str, model_sha256: str, options: Any, providers: list[Any], cache_dir: str | None) -> tuple[Any, str]:
     """An InferenceSession on ``path``; returns it and where its graph came from
-    (``"cache"``, ``"optimised, cached"`` or ``"optimised"``)."""
+    (``"cache"``, ``"optimised, cached"``, ``"optimised"`` or, with TensorRT,
+    ``"TensorRT engine cache"``). ``providers`` as onnxruntime takes them (names,
+    or (name, options) pairs)."""
+    names = [p[0] if isinstance(p, tuple) else p for p in providers]
+    if "TensorrtExecutionProvider" in names:
+        if not cache_dir:
+            return ort.InferenceSession(path, options, providers=providers), "TensorRT engine built"
+        before = _listing(os.path.join(cache_dir, "trt"))
+        session = ort.InferenceSession(path, options, providers=providers)
+        built = _listing(os.path.join(cache_dir, "trt")) - before
+        return session, ("TensorRT engine built, cached" if built else "TensorRT engine cache")
     if not cache_dir:
         return ort.InferenceSession(path, options, providers=providers), "optimised"
     folder = os.path.join(cache_dir, "ort")
-    cached = os.path.join(folder, cache_key(model_sha256, providers, ort.__version__) + ".onnx")
+    cached = os.path.join(folder, cache_key(model_sha256, names, ort.__version__) + ".onnx")
     if os.path.isfile(cached):
         fast = _copy_options(ort, options)
         fast.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
@@ -94,6 +108,13 @@ def _copy_options(ort: Any, options: Any) -> Any:
                  "graph_optimization_level", "execution_mode", "enable_cpu_mem_arena"):
         setattr(copy, name, getattr(options, name))
     return copy
+
+
+def _listing(folder: str) -> set[str]:
+    try:
+        return set(os.listdir(folder))
+    except OSError:
+        return set()
 
 
 def _remove(path: str) -> None:
