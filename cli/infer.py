@@ -12,6 +12,7 @@ from pvamvs.core.options import add_option_flags, options_from_args
 from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.fusion.mmp import MMPOptions
 from pvamvs.pipeline.options import RUN_FUSION_FIELDS, RUN_MMP_FIELDS, ClusterOptions, InferOptions, ReconstructOptions
+from pvamvs.runtime.graph_choice import GRAPH_CHOICES
 from pvamvs.runtime.providers import PROVIDERS
 
 
@@ -24,7 +25,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_option_flags(p, InferOptions, ["levels", "depth_sampling", "interval_scale", "max_size"])
     p.add_argument("--no-preview", action="store_true", help="do not write OUT/preview/*.png")
     p.add_argument("--no-report", action="store_true", help="do not write OUT/report.html (the run's page: cloud in 3D, maps, summary)")
-    p.add_argument("--provider", default="auto", choices=["auto", *PROVIDERS], help="onnxruntime execution provider")
+    p.add_argument("--provider", default="auto", choices=["auto", *PROVIDERS],
+                   help="onnxruntime execution provider (auto: CUDA when onnxruntime has it, else CPU; tensorrt caches its engines, docs/gpu.md)")
+    p.add_argument("--graph", default="auto", choices=GRAPH_CHOICES,
+                   help="graph formulation (auto: the provider's, NAME.reference.onnx on GPUs when it lies beside the model)")
     add_option_flags(p, ReconstructOptions, ["threads"])
     p.add_argument("--no-fusion", action="store_true", help="write depth maps only, no point cloud")
     f = p.add_argument_group("fusion (OUT/fused.ply)")
@@ -69,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     if args.ray is not None:
         return run_cluster(args, options)
     scene = load_scene_from_args(args)
-    model = DepthModel(args.onnx or bundled_model_path(), provider=args.provider, threads=args.threads)
+    model = DepthModel(args.onnx or bundled_model_path(), provider=args.provider, threads=args.threads, graph=args.graph)
     say(f"model {model.describe()}")
     say(f"scene {args.scene}: {scene.format}, {len(scene.views)} views; " + "; ".join(scene.notes))
     out = args.output or os.path.basename(os.path.normpath(args.scene)) + "-pva"

@@ -1,4 +1,7 @@
-"""``pva-export CKPT [-o OUT.onnx] [--views N] [--depths D[,D1,...]]``."""
+"""``pva-export CKPT [-o OUT.onnx] [--views N] [--depths D[,D1,...]] [--graph G] [--precision P]``.
+
+``pva-export MODEL.onnx --precision fp16 [-o OUT.onnx]``: an fp16 copy of an
+exported fp32 model (the bundled one, say), checked against it."""
 from __future__ import annotations
 
 import argparse
@@ -25,6 +28,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cost-sign", type=int, choices=[-1, 1], help="override the softmax sign (MVSNet_pytorch +1, PVA-MVSNet -1)")
     p.add_argument("--depth-sampling", choices=["linear", "inverse"], help="default hypothesis sampling recorded for the runtime")
     p.add_argument("--fusion-conf", type=finite, help="record the photometric threshold calibrated for this model (pva.fusion_conf; fusion uses it when the user gives none)")
+    p.add_argument("--graph", choices=["planes", "reference", "both"], default="planes",
+                   help="formulation: planes (default; tuned for CPUs), reference (the 3D-volume graph GPUs run faster), "
+                   "or both: OUT.onnx and OUT.reference.onnx, the runtime loading the one that suits its provider")
+    p.add_argument("--precision", choices=["fp32", "fp16"], default="fp32",
+                   help="fp16: weights and activations in float16 (for GPUs; inputs and outputs stay float32), see docs/gpu.md")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     add_debug_flag(p)
     return p
@@ -42,13 +50,19 @@ def parse_depths(text: str) -> tuple[int, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.checkpoint.endswith(".onnx"):
+        return convert(args)
     from pvamvs.core.digest import file_sha256 as sha256_of
     from pvamvs.export.onnx_export import export_onnx
     from pvamvs.models.checkpoint import load_checkpoint
+    from pvamvs.runtime.graph_choice import companion_path
 
     out = args.output or os.path.splitext(args.checkpoint)[0] + ".onnx"
-    if os.path.exists(out) and not args.overwrite:
-        raise InputError(out, "output exists; pass --overwrite to replace it")
+    graphs = ["planes", "reference"] if args.graph == "both" else [args.graph]
+    outs = {g: (out if i == 0 else companion_path(out, g)) for i, g in enumerate(graphs)}
+    for path in outs.values():
+        if os.path.exists(path) and not args.overwrite:
+            raise InputError(path, "output exists; pass --overwrite to replace it")
     out_dir = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(out_dir) or not os.access(out_dir, os.W_OK):
         raise InputError(out_dir, "output folder does not exist or is not writable")
@@ -65,21 +79,58 @@ def run(args: argparse.Namespace) -> int:
             check_fusion_conf(args.fusion_conf, "--fusion-conf")
         except ValueError as e:
             raise InputError(None, str(e)) from None
-    print(f"pva-export: {args.checkpoint}: arch {config.arch}, cost sign {config.cost_sign:+d}, N={views}, D={','.join(map(str, depths))}", file=sys.stderr)
+    print(f"pva-export: {args.checkpoint}: arch {config.arch}, cost sign {config.cost_sign:+d}, N={views}, D={','.join(map(str, depths))}, "
+          f"{args.precision}", file=sys.stderr)
+    source = sha256_of(args.checkpoint)
+    for graph, path in outs.items():
+        try:
+            info, checks = export_onnx(net, path, views, depths, source_sha256=source, fusion_conf=args.fusion_conf,
+                                       formulation=graph, precision=args.precision)
+        except RuntimeError as e:
+            raise InputError(args.checkpoint, f"export failed verification: {e}") from None
+        say_checks(f"{graph} graph, {args.precision}", checks)
+        size_mb = os.path.getsize(path) / 2**20
+        print(f"pva-export: wrote {path} ({size_mb:.1f} MiB, {graph} graph, format {info.format}) in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+def convert(args: argparse.Namespace) -> int:
+    """``pva-export MODEL.onnx --precision fp16``: the fp16 copy of an fp32 file."""
+    from pvamvs.core.onnx_file import inspect_onnx_file
+    from pvamvs.export.onnx_export import convert_onnx_to_fp16
+
+    src = args.checkpoint
+    if not os.path.isfile(src):
+        raise InputError(src, "no such model file")
+    if args.precision != "fp16" or args.graph != "planes" or args.views or args.depths or args.arch or args.cost_sign or args.depth_sampling \
+            or args.fusion_conf is not None:
+        raise InputError(src, "an .onnx input takes only --precision fp16 (and -o, --overwrite): its graph and settings are the file's")
+    meta = inspect_onnx_file(src).metadata
+    if meta.get("pva.precision", "fp32") != "fp32":
+        raise InputError(src, f"already {meta['pva.precision']}")
+    stem = src[:-5]
+    reference = stem.endswith(".reference")
+    out = args.output or (stem[: -len(".reference")] + "-fp16.reference.onnx" if reference else stem + "-fp16.onnx")
+    if os.path.exists(out) and not args.overwrite:
+        raise InputError(out, "output exists; pass --overwrite to replace it")
+    t0 = time.perf_counter()
     try:
-        info, checks = export_onnx(net, out, views, depths, source_sha256=sha256_of(args.checkpoint), fusion_conf=args.fusion_conf)
-    except RuntimeError as e:
-        raise InputError(args.checkpoint, f"export failed verification: {e}") from None
+        checks = convert_onnx_to_fp16(src, out)
+    except (ValueError, RuntimeError) as e:
+        raise InputError(src, str(e).splitlines()[0][:200]) from None
+    say_checks("fp16 against the fp32 file", checks, "compared with the fp32 file")
+    print(f"pva-export: wrote {out} ({os.path.getsize(out) / 2**20:.1f} MiB, fp16) in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+def say_checks(what: str, checks, against: str = "verified against torch") -> None:
     for c in checks:
         print(
-            f"pva-export: verified against torch at {c.width}x{c.height}, D={c.depth}: depth median rel "
+            f"pva-export: {what}: {against} at {c.width}x{c.height}, D={c.depth}: depth median rel "
             f"{c.depth_median_rel:.1e}, max rel {c.depth_max_rel:.1e}; confidence max abs {c.confidence_max_abs:.1e}, "
             f">0.5 agreement {c.confidence_mask_agreement:.4f}",
             file=sys.stderr,
         )
-    size_mb = os.path.getsize(out) / 2**20
-    print(f"pva-export: wrote {out} ({size_mb:.1f} MiB) in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    return 0
 
 
 def main(argv=None) -> int:

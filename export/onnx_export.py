@@ -31,6 +31,13 @@ from pvamvs.models.layers import FORMULATIONS, export_formulation
 from pvamvs.models.network import DepthNet
 
 OPSET = 17
+PRECISIONS = ("fp32", "fp16")
+# fp16 against torch's fp32: a sanity bound (a broken conversion is off by far
+# more), not the change itself, which docs/gpu.md measures on trained weights.
+# fp16 moves E[plane] by more than the 1e-3 that Verification's confidence
+# comparison allows, so the confidence's window moves at some pixels: only its
+# > 0.5 mask is compared (conf_tol 1).
+FP16_TOLERANCE = {"median_tol": 2e-3, "max_tol": 0.1, "conf_tol": 1.0, "agree_tol": 0.98}
 
 
 class _Graph(torch.nn.Module):
@@ -206,6 +213,7 @@ def export_onnx(
     formulation: str = "planes",
     feature_cache: bool = True,
     fusion_conf: float | None = None,
+    precision: str = "fp32",
 ) -> tuple[ModelInfo, list[Verification]]:
     """Trace, annotate, check, verify against torch on every distinct D, write atomically.
 
@@ -217,8 +225,14 @@ def export_onnx(
     ``features`` output; without it the file has format 1's exact signature.
     ``fusion_conf``: the model's calibrated photometric threshold, recorded as
     ``pva.fusion_conf`` (see :mod:`pvamvs.core.onnx_contract`).
+    ``precision`` "fp16": the verified fp32 graph converted by
+    :func:`pvamvs.export.fp16.to_fp16` (``pva.precision`` = fp16), verified
+    again against torch within :data:`FP16_TOLERANCE`; the checks returned are
+    the fp16 file's.
     Raises RuntimeError when onnxruntime and torch disagree beyond tolerance.
     """
+    if precision not in PRECISIONS:
+        raise ValueError(f"unknown precision {precision!r} (choose from {', '.join(PRECISIONS)})")
     if formulation not in FORMULATIONS:
         raise ValueError(f"unknown formulation {formulation!r} (choose from {', '.join(FORMULATIONS)})")
     if views < 2:
@@ -274,16 +288,71 @@ def export_onnx(
     onnx.checker.check_model(model, full_check=True)
     data = model.SerializeToString()
 
-    checks = [verify_against_torch(net, data, views, d, *verify_size) for d in sorted(set(depths))]
-    bad = [c for c in checks if not c.ok()]
-    if bad:
-        c = bad[0]
-        raise RuntimeError(
-            f"onnxruntime disagrees with torch at {c.height}x{c.width}, D={c.depth}: depth median rel "
-            f"{c.depth_median_rel:.2e}, max rel {c.depth_max_rel:.2e}, confidence max abs "
-            f"{c.confidence_max_abs:.2e}, mask agreement {c.confidence_mask_agreement:.4f}"
-        )
+    checks = _verified(net, data, views, depths, verify_size, {})
+    if precision == "fp16":
+        from pvamvs.export.fp16 import to_fp16
+
+        model = with_precision(to_fp16(model), "fp16")
+        onnx.checker.check_model(model, full_check=True)
+        data = model.SerializeToString()
+        checks = _verified(net, data, views, depths, verify_size, FP16_TOLERANCE, "fp16 ")
     with atomic_path(out_path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
     return info, checks
+
+
+def _verified(net: DepthNet, data: bytes, views: int, depths: tuple[int, ...], verify_size: tuple[int, int], tolerance: dict, what: str = "") -> list[Verification]:
+    checks = [verify_against_torch(net, data, views, d, *verify_size) for d in sorted(set(depths))]
+    bad = [c for c in checks if not c.ok(**tolerance)]
+    if bad:
+        c = bad[0]
+        raise RuntimeError(
+            f"{what}onnxruntime disagrees with torch at {c.height}x{c.width}, D={c.depth}: depth median rel "
+            f"{c.depth_median_rel:.2e}, max rel {c.depth_max_rel:.2e}, confidence max abs "
+            f"{c.confidence_max_abs:.2e}, mask agreement {c.confidence_mask_agreement:.4f}"
+        )
+    return checks
+
+
+def with_precision(model: onnx.ModelProto, precision: str) -> onnx.ModelProto:
+    """Record ``pva.precision`` (read by the runtime's describe() and graph choice)."""
+    kept = [(p.key, p.value) for p in model.metadata_props if p.key != "pva.precision"]
+    del model.metadata_props[:]
+    for key, value in kept + [("pva.precision", precision)]:
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    return model
+
+
+def convert_onnx_to_fp16(src_path: str | os.PathLike, out_path: str | os.PathLike, verify_size: tuple[int, int] = (96, 128)) -> list[Verification]:
+    """An fp16 copy of an exported fp32 model file (no checkpoint needed: the
+    fp32 file is the reference), compared with it by onnxruntime on CPU at
+    every D of ``pva.depths``; RuntimeError beyond :data:`FP16_TOLERANCE`."""
+    import onnxruntime as ort
+
+    from pvamvs.export.fp16 import to_fp16
+
+    model = onnx.load(os.fspath(src_path))
+    meta = {p.key: p.value for p in model.metadata_props}
+    info = ModelInfo.from_metadata(meta)
+    if meta.get("pva.precision", "fp32") != "fp32":
+        raise ValueError(f"{src_path} is already {meta['pva.precision']}")
+    half = with_precision(to_fp16(model), "fp16")
+    onnx.checker.check_model(half, full_check=True)
+    data = half.SerializeToString()
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    full = ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
+    low = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
+    checks = []
+    for d in sorted(set(info.depths)):
+        feeds = example_inputs(info.views, d, *verify_size, seed=1)
+        c = compare_outputs(full.run(list(OUTPUTS), feeds), low.run(list(OUTPUTS), feeds), feeds["depth_values"][0])
+        if not c.ok(**FP16_TOLERANCE):
+            raise RuntimeError(f"the fp16 graph disagrees with the fp32 file at D={d}: depth median rel {c.depth_median_rel:.2e}, max rel {c.depth_max_rel:.2e}, confidence max abs {c.confidence_max_abs:.2e}, mask agreement {c.confidence_mask_agreement:.4f}")
+        checks.append(c)
+    with atomic_path(out_path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
+    return checks

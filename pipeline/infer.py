@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -146,30 +148,42 @@ def load_done_view(out_dir: str, ref: int, levels: int) -> dict[int, tuple[np.nd
 
 
 class ImageCache:
-    """Each view's level images, made once and shared by every reference using them."""
+    """Each view's level images, made once and shared by every reference using them.
+
+    Thread-safe: a prefetching thread (:meth:`prefetch`) may fill it while the
+    network runs; an image being made is waited for, never made twice."""
 
     def __init__(self, scene: Scene, max_size: int | None):
         self.scene = scene
         self.max_size = max_size
         self.base: dict[int, tuple[np.ndarray, Camera]] = {}
         self.levels: dict[tuple[int, int], tuple[np.ndarray, Camera]] = {}
+        self._lock = threading.Lock()
 
     def get(self, vid: int, level: int = -1) -> tuple[np.ndarray, Camera]:
-        if vid not in self.base:
-            self.base[vid] = base_image(self.scene.views[vid], self.max_size)
-        if level < 0:
-            return self.base[vid]
-        key = (vid, level)
-        if key not in self.levels:
-            self.levels[key] = level_image(*self.base[vid], level)
-        return self.levels[key]
+        with self._lock:
+            if vid not in self.base:
+                self.base[vid] = base_image(self.scene.views[vid], self.max_size)
+            if level < 0:
+                return self.base[vid]
+            key = (vid, level)
+            if key not in self.levels:
+                self.levels[key] = level_image(*self.base[vid], level)
+            return self.levels[key]
+
+    def prefetch(self, ids: list[int], levels: int) -> None:
+        """Make the images of ``ids`` at every level (in a background thread)."""
+        for vid in ids:
+            for k in range(levels):
+                self.get(vid, k)
 
     def release(self, keep: set[int]) -> None:
         """Drop images no remaining reference needs (bounded memory on big scenes)."""
-        for vid in [v for v in self.base if v not in keep]:
-            del self.base[vid]
-        for key in [k for k in self.levels if k[0] not in keep]:
-            del self.levels[key]
+        with self._lock:
+            for vid in [v for v in self.base if v not in keep]:
+                del self.base[vid]
+            for key in [k for k in self.levels if k[0] not in keep]:
+                del self.levels[key]
 
 
 def infer_view(
@@ -334,24 +348,36 @@ def _run_scene(model: DepthModel, scene: Scene, out_dir: str, options: InferOpti
     result.resumed = sorted(plan.done)
     cache = ImageCache(scene, options.max_size)
     progress = progress or Progress(len(refs), enabled=False)
-    for i, ref in enumerate(refs):
-        sources, note = plan.sources[ref]
-        if not sources:
-            result.skipped[ref] = note
-            progress.step(f"view {ref} skipped")
-            continue
-        if ref in plan.done:
-            for k, maps in load_done_view(out_dir, ref, options.levels).items():
+    todo = plan.todo()
+    # On a GPU the next view's images are read and resized while the network runs
+    # (onnxruntime and OpenCV release the GIL); on a CPU they would compete with it.
+    prefetcher = ThreadPoolExecutor(1, thread_name_prefix="pva-prefetch") if model.on_gpu else None
+    try:
+        for i, ref in enumerate(refs):
+            sources, note = plan.sources[ref]
+            if not sources:
+                result.skipped[ref] = note
+                progress.step(f"view {ref} skipped")
+                continue
+            if ref in plan.done:
+                for k, maps in load_done_view(out_dir, ref, options.levels).items():
+                    result.maps.setdefault(k, {})[ref] = maps
+                progress.step(f"view {ref} done before")
+                continue
+            nxt = todo.index(ref) + 1
+            if prefetcher is not None and nxt < len(todo):
+                # errors surface where the main loop makes the same image
+                prefetcher.submit(cache.prefetch, [todo[nxt]] + plan.sources[todo[nxt]][0], options.levels)
+            record, view_maps = run_view(model, cache, plan, ref, options, scene.view_name(ref))
+            for k, maps in view_maps.items():
                 result.maps.setdefault(k, {})[ref] = maps
-            progress.step(f"view {ref} done before")
-            continue
-        record, view_maps = run_view(model, cache, plan, ref, options, scene.view_name(ref))
-        for k, maps in view_maps.items():
-            result.maps.setdefault(k, {})[ref] = maps
-        result.views.append(record)
-        progress.step(f"view {ref}")
-        upcoming = {v for r in refs[i + 1:] for v in [r] + plan.sources[r][0]}
-        cache.release(upcoming)
+            result.views.append(record)
+            progress.step(f"view {ref}")
+            upcoming = {v for r in refs[i + 1:] for v in [r] + plan.sources[r][0]}
+            cache.release(upcoming)
+    finally:
+        if prefetcher is not None:
+            prefetcher.shutdown(wait=True, cancel_futures=True)
     return result
 
 
@@ -366,6 +392,7 @@ def write_summary(path: str, model: DepthModel, scene: Scene, result: SceneResul
     summary = {
         "model": {"path": model.path, **asdict(model.info)},
         "provider": model.provider,
+        "graph": model.graph_record(),
         "scene": {"root": os.path.abspath(scene.root), "format": scene.format, "views": len(scene.views), "notes": scene.notes},
         "views": [asdict(v) for v in result.views],
         "skipped": {str(k): v for k, v in result.skipped.items()},

@@ -15,7 +15,7 @@ protobuf wire format directly (field numbers of ``onnx.proto``, as
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -95,7 +95,7 @@ class DeviceBank:
     def __contains__(self, key: bytes) -> bool:
         return key in self.rows
 
-    def take(self, keys: list[bytes], new: Any = None, add: list[tuple[bytes, int]] = (), want: bool = True) -> Any:
+    def take(self, keys: list[bytes], new: Any = None, add: Sequence[tuple[bytes, int]] = (), want: bool = True) -> Any:
         """Rows ``keys`` as one [1, len(keys), ...] OrtValue on the device (None
         when ``want`` is False); then the bank also holds ``new``'s rows given by
         ``add`` as (key, row of ``new``). Keys must be in the bank or in ``add``."""
@@ -113,7 +113,8 @@ class DeviceBank:
         for k in keys:  # recently used: kept longest
             if k in self.rows:
                 self.rows.move_to_end(k)
-        order = [k for k in self.rows if k not in dict(add)] + [k for k, _ in add]
+        added = dict(add)
+        order = [k for k in self.rows if k not in added] + list(added)
         order = order[max(0, len(order) - self.capacity):]
         keep = np.array([where[k] for k in order], dtype=np.int64)
         binding = self.session.io_binding()
