@@ -72,6 +72,7 @@ def to_fp16(model: onnx.ModelProto, keep_ops: frozenset[str] = KEEP_FP32_OPS) ->
     """A float16 copy of ``model`` (see the module docstring); ``model`` is not changed."""
     src = onnx.ModelProto()
     src.CopyFrom(model)
+    _bypass_weight_identities(src.graph)
     floats = _float_tensors(src)
     half = half_nodes(src, keep_ops)
     g = src.graph
@@ -126,6 +127,21 @@ def to_fp16(model: onnx.ModelProto, keep_ops: frozenset[str] = KEEP_FP32_OPS) ->
     g.initializer.extend(kept)
     del g.value_info[:]  # types changed; onnxruntime infers them again
     return src
+
+
+def _bypass_weight_identities(g: onnx.GraphProto) -> None:
+    """Feed nodes the weights torch's exporter routes through an Identity (a weight
+    shared by two modules), so that those weights are stored as float16 too."""
+    inits = {t.name for t in g.initializer}
+    outputs = {o.name for o in g.output}
+    alias = {n.output[0]: n.input[0] for n in g.node if n.op_type == "Identity" and n.input[0] in inits and n.output[0] not in outputs}
+    if not alias:
+        return
+    kept = [n for n in g.node if not (n.op_type == "Identity" and n.output[0] in alias)]
+    for n in kept:
+        n.input[:] = [alias.get(i, i) for i in n.input]
+    del g.node[:]
+    g.node.extend(kept)
 
 
 def half_share(model: onnx.ModelProto) -> tuple[int, int]:

@@ -13,8 +13,10 @@ and replaced. ``PVA_CACHE_DIR`` chooses the folder (default
 ``$XDG_CACHE_HOME/pvamvsnet`` or ``~/.cache/pvamvsnet``); ``PVA_CACHE_DIR=off``
 turns caching off.
 
-With TensorRT the graph is not saved (onnxruntime cannot write a graph holding
-TensorRT's compiled nodes); TensorRT's own engine cache, in ``CACHE/trt``
+On a GPU the graph is not saved: a graph optimised for CUDA holds the
+host/device copy nodes onnxruntime inserted, and fails to load again (the
+reference graph GPUs run has a few thousand nodes and optimises in seconds).
+With TensorRT, TensorRT's own engine cache, in ``CACHE/trt``
 (:func:`pvamvs.runtime.providers.session_providers`), saves the engine build instead.
 """
 from __future__ import annotations
@@ -61,6 +63,8 @@ def create_session(ort: Any, path: str, model_sha256: str, options: Any, provide
     ``"TensorRT engine cache"``). ``providers`` as onnxruntime takes them (names,
     or (name, options) pairs)."""
     names = [p[0] if isinstance(p, tuple) else p for p in providers]
+    if names[0] == "CUDAExecutionProvider":
+        return ort.InferenceSession(path, options, providers=providers), "optimised; not cached on a GPU"
     if "TensorrtExecutionProvider" in names:
         if not cache_dir:
             return ort.InferenceSession(path, options, providers=providers), "TensorRT engine built"
