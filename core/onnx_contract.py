@@ -26,7 +26,8 @@ output
 
 metadata_props: ``pva.arch``, ``pva.views``, ``pva.depths`` (comma-separated,
 level 0 first), ``pva.cost_sign``, ``pva.depth_sampling``, ``pva.format``,
-``pva.source_sha256``; optional ``pva.fusion_conf``: the photometric threshold
+``pva.source_sha256``, ``pva.graph`` ("planes" or "reference", see
+:func:`companion_path`), ``pva.precision`` (only in fp16 files: "fp16"); optional ``pva.fusion_conf``: the photometric threshold
 (fusion keeps confidence > it) calibrated for this model's confidence, used
 when the user gives none (a model trained at another D, or differently, puts
 a different share of its probability mass in the 4 planes around its estimate,
@@ -47,6 +48,18 @@ FEATURES = "features"
 FEATURE_STRIDE = 4
 SIZE_MULTIPLE = 32
 REQUIRED_KEYS = ("pva.arch", "pva.views", "pva.depths", "pva.cost_sign", "pva.depth_sampling", "pva.format")
+
+
+GRAPHS = ("planes", "reference")  # pva.graph: the formulation a file holds
+
+
+def companion_path(path: str, graph: str) -> str:
+    """Where a model's other formulation lies (``pva-export --graph both``):
+    ``NAME.onnx`` holds the planes graph, ``NAME.reference.onnx`` the reference one."""
+    stem = path[:-5] if path.endswith(".onnx") else path
+    if stem.endswith(".reference"):
+        stem = stem[: -len(".reference")]
+    return stem + (".reference.onnx" if graph == "reference" else ".onnx")
 
 
 def check_fusion_conf(value, name: str = "fusion_conf") -> float:

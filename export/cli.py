@@ -53,9 +53,9 @@ def run(args: argparse.Namespace) -> int:
     if args.checkpoint.endswith(".onnx"):
         return convert(args)
     from pvamvs.core.digest import file_sha256 as sha256_of
+    from pvamvs.core.onnx_contract import companion_path
     from pvamvs.export.onnx_export import export_onnx
     from pvamvs.models.checkpoint import load_checkpoint
-    from pvamvs.runtime.graph_choice import companion_path
 
     out = args.output or os.path.splitext(args.checkpoint)[0] + ".onnx"
     graphs = ["planes", "reference"] if args.graph == "both" else [args.graph]

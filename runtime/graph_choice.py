@@ -14,10 +14,11 @@ import os
 from dataclasses import dataclass
 
 from pvamvs.core.errors import InputError
+from pvamvs.core.onnx_contract import GRAPHS, companion_path
 from pvamvs.core.onnx_file import inspect_onnx_file
 from pvamvs.runtime.providers import DEFAULT_GRAPH, preferred_graph
 
-GRAPHS = ("planes", "reference")
+__all__ = ["GRAPH_CHOICES", "GraphChoice", "choose_graph", "companion_path"]
 GRAPH_CHOICES = ("auto", *GRAPHS)
 # metadata two files must share to be one model in two formulations
 SAME_MODEL_KEYS = ("pva.arch", "pva.views", "pva.depths", "pva.cost_sign", "pva.source_sha256", "pva.precision")
@@ -37,14 +38,6 @@ def graph_of(meta: dict[str, str]) -> str:
 
 def precision_of(meta: dict[str, str]) -> str:
     return meta.get("pva.precision", "fp32")
-
-
-def companion_path(path: str, graph: str) -> str:
-    """``NAME.onnx`` <-> ``NAME.reference.onnx``: where the other formulation lies."""
-    stem = path[:-5] if path.endswith(".onnx") else path
-    if stem.endswith(".reference"):
-        stem = stem[: -len(".reference")]
-    return stem + (".reference.onnx" if graph == "reference" else ".onnx")
 
 
 def choose_graph(path: str, provider_name: str, wanted: str = "auto") -> GraphChoice:

@@ -10,8 +10,8 @@ import numpy as np
 import onnx
 import onnxruntime as ort
 import pytest
-
 from onnx_factory import contract_model, save
+
 from pvamvs.core.errors import InputError
 from pvamvs.runtime.bundled import bundled_model_path
 from pvamvs.runtime.device_io import DeviceBank, take_graph
