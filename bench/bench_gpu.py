@@ -9,8 +9,11 @@
 
 The model is the released VA-MVSNet configuration (``ModelConfig()``: UNetDS2GN,
 RegNetUS0GN, gated aggregation) with random weights (``--seed``), or ``--ckpt``'s;
-it is exported at N=5 and N=7, D=192, as the reference (3D-volume) graph, its
-fp16 copy (``pva-export M.onnx --precision fp16``'s path) and the planes graph.
+it is exported at N=7 and N=5, D=192, as the reference (3D-volume) graph, its
+fp16 copy (``pva-export M.onnx --precision fp16``'s path) and the planes graph,
+each when a row first needs it, inside the budget (the planes graph takes
+minutes: with less than 240 s left its rows are skipped; ``--prepare`` on
+another machine avoids that).
 
 Each measurement is its own process, one after another (the GPU to itself). A
 scene of ``--calls + N`` random images with cameras stepping sideways; view i
@@ -53,6 +56,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 FOLDERS = ("core", "runtime", "fusion", "evaluation", "synthetic", "pipeline", "cli", "models", "export")
 TARGET_S, TARGET_SPEEDUP, TARGET_MEMORY = 0.15, 2.0, 0.5
+PLANES_EXPORT_S = 240  # what exporting and verifying the planes graph at D=192 may take; not started with less left
 # name -> (graph file kind, provider, what the row is)
 IMPLS = {
     "torch": ("", "", "torch eager, training formulation, fp32"),
@@ -106,28 +110,31 @@ def released_net(views: int, depth: int, seed: int, ckpt: str | None):
     return net.eval()
 
 
-def prepare(folder: str, views_list: list[int], depth: int, seed: int, ckpt: str | None, impls: list[str], say) -> None:
-    """Export every graph the measurements need into ``folder``; weights as weights-N.pt."""
+def prepare(folder: str, views: int, depth: int, seed: int, ckpt: str | None, kind: str, say) -> None:
+    """Export the graph ``kind`` at N=``views`` into ``folder`` unless it is there
+    (weights as weights-N.pt, for the torch rows)."""
     import torch
 
     from pvamvs.export.onnx_export import convert_onnx_to_fp16, export_onnx
 
     os.makedirs(folder, exist_ok=True)
-    kinds = {IMPLS[i][0] for i in impls if IMPLS[i][0]}
-    for n in views_list:
-        net = released_net(n, depth, seed, ckpt)
-        torch.save(net.state_dict(), os.path.join(folder, f"weights-{n}.pt"))
-        for kind, graph in (("reference", "reference"), ("planes", "planes")):
-            path = model_file(folder, n, kind)
-            if (kind in kinds or (kind == "reference" and "reference-fp16" in kinds)) and not os.path.exists(path):
-                t0 = time.perf_counter()
-                export_onnx(net, path, n, (depth,), formulation=graph, verify_size=(64, 96))
-                say(f"exported {os.path.basename(path)} in {time.perf_counter() - t0:.0f} s")
-        half = model_file(folder, n, "reference-fp16")
-        if "reference-fp16" in kinds and not os.path.exists(half):
-            t0 = time.perf_counter()
-            convert_onnx_to_fp16(model_file(folder, n, "reference"), half, verify_size=(64, 96))
-            say(f"converted {os.path.basename(half)} in {time.perf_counter() - t0:.0f} s")
+    weights = os.path.join(folder, f"weights-{views}.pt")
+    path = model_file(folder, views, kind) if kind else weights
+    if os.path.exists(path) and os.path.exists(weights):
+        return
+    if kind == "reference-fp16":
+        prepare(folder, views, depth, seed, ckpt, "reference", say)
+        t0 = time.perf_counter()
+        convert_onnx_to_fp16(model_file(folder, views, "reference"), path, verify_size=(64, 96))
+        say(f"converted {os.path.basename(path)} in {time.perf_counter() - t0:.0f} s")
+        return
+    net = released_net(views, depth, seed, ckpt)
+    if not os.path.exists(weights):
+        torch.save(net.state_dict(), weights)
+    if kind and not os.path.exists(path):
+        t0 = time.perf_counter()
+        export_onnx(net, path, views, (depth,), formulation=kind, verify_size=(64, 96))
+        say(f"exported {os.path.basename(path)} in {time.perf_counter() - t0:.0f} s")
 
 
 def model_file(folder: str, views: int, kind: str) -> str:
@@ -317,7 +324,9 @@ def main(argv=None) -> int:
             p.error(f"unknown --impl {unknown[0]} (choose from {', '.join(IMPLS)})")
         sizes = [(s.split(":")[0], int(s.split(":")[1])) for s in args.sizes.split(",")]
         if args.prepare:
-            prepare(args.prepare, sorted({n for _, n in sizes}), args.depth, args.seed, args.ckpt, impls, say)
+            for n in sorted({n for _, n in sizes}):
+                for kind in dict.fromkeys(IMPLS[i][0] for i in impls):
+                    prepare(args.prepare, n, args.depth, args.seed, args.ckpt, kind, say)
             return 0
         torch_cuda, ort_cuda, found = cuda_status(args.ort_path)
         say(f"found {found}")
@@ -338,9 +347,9 @@ def main(argv=None) -> int:
             if not has_trt:
                 skipped.append("tensorrt: this onnxruntime has no TensorrtExecutionProvider")
                 impls = [i for i in impls if not i.startswith("tensorrt")]
+        # exported when first needed, inside the budget: the planes graph at D=192 takes
+        # minutes to export and verify, and its rows come after the ones the targets need
         models = args.models or os.path.join(scratch, "models")
-        if not args.models:
-            prepare(models, sorted({n for _, n in sizes}), args.depth, args.seed, args.ckpt, impls, say)
         cache = os.path.join(scratch, "cache")  # PVA_CACHE_DIR of the runtime rows: TensorRT's second run reads the first's engine
         rows, results = [], {}
         # the rows the targets need first, for every size; then the planes graph, then TensorRT (its engine builds take longest)
@@ -351,6 +360,16 @@ def main(argv=None) -> int:
             if left < 20:
                 skipped.append(f"{label}: past the {args.budget:.0f} s budget")
                 continue
+            if not args.models:
+                kind = IMPLS[impl][0]
+                if kind == "planes" and not os.path.exists(model_file(models, n, kind)) and left < PLANES_EXPORT_S and not dry:
+                    skipped.append(f"{label}: {left:.0f} s left, and exporting the planes graph takes minutes (prepare it: --prepare DIR, then --models DIR)")
+                    continue
+                prepare(models, n, args.depth, args.seed, args.ckpt, kind, say)
+                left = args.budget - (time.perf_counter() - t_start)
+                if left < 20:
+                    skipped.append(f"{label}: past the {args.budget:.0f} s budget after exporting its graph")
+                    continue
             cmd = [sys.executable, os.path.abspath(__file__), "--worker", impl, "--size", size, "--views", str(n),
                    "--depth", str(args.depth), "--calls", str(args.calls), "--seed", str(args.seed), "--models", models,
                    "--device", device, "--out", scratch, "--cache", cache]

@@ -70,7 +70,8 @@ def tensorrt_cache_dir(cache_dir: str | None) -> str | None:
 def session_providers(names: list[str], cache_dir: str | None) -> list[Any]:
     """``names`` as onnxruntime's ``providers`` argument: TensorRT with its engine
     cache in the user cache folder (:mod:`runtime.session_cache`), so that a second
-    run loads the engine instead of building it again; the others as they are."""
+    run loads the engine instead of building it again; CUDA with an arena that
+    grows by what is asked for; the others as they are."""
     trt_dir = tensorrt_cache_dir(cache_dir)
     out: list[Any] = []
     for name in names:
@@ -84,6 +85,10 @@ def session_providers(names: list[str], cache_dir: str | None) -> list[Any]:
                 "trt_engine_cache_enable": "True", "trt_engine_cache_path": trt_dir,
                 "trt_timing_cache_enable": "True", "trt_timing_cache_path": trt_dir,
             }))
+        elif name == CUDA:
+            # grow the memory arena by what is asked for, not to the next power of
+            # two: the volumes are hundreds of MB each, doubling would waste GBs
+            out.append((name, {"arena_extend_strategy": "kSameAsRequested"}))
         else:
             out.append(name)
     return out

@@ -96,10 +96,11 @@ def test_tensorrt_is_refused_where_onnxruntime_lacks_it():
 def test_tensorrt_engines_go_to_the_user_cache(tmp_path):
     got = session_providers([TENSORRT, CUDA, CPU], str(tmp_path))
     name, opts = got[0]
-    assert name == TENSORRT and got[1:] == [CUDA, CPU]
+    assert name == TENSORRT and got[1][0] == CUDA and got[2] == CPU
     assert opts["trt_engine_cache_enable"] == "True" and opts["trt_engine_cache_path"] == str(tmp_path / "trt")
     assert os.path.isdir(tmp_path / "trt")
     assert session_providers([TENSORRT, CPU], None) == [TENSORRT, CPU]  # PVA_CACHE_DIR=off: no engine cache
+    assert session_providers([CPU], str(tmp_path)) == [CPU]  # the CPU as before
 
 
 def test_take_graph_is_valid_onnx_and_gathers_on_the_device():
