@@ -12,7 +12,7 @@ RegNetUS0GN, gated aggregation) with random weights (``--seed``), or ``--ckpt``'
 it is exported at N=7 and N=5, D=192, as the reference (3D-volume) graph, its
 fp16 copy (``pva-export M.onnx --precision fp16``'s path) and the planes graph,
 each when a row first needs it, inside the budget (the planes graph takes
-minutes: with less than 240 s left its rows are skipped; ``--prepare`` on
+minutes: with less than 300 s left its rows are skipped; ``--prepare`` on
 another machine avoids that).
 
 Each measurement is its own process, one after another (the GPU to itself). A
@@ -56,7 +56,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 FOLDERS = ("core", "runtime", "fusion", "evaluation", "synthetic", "pipeline", "cli", "models", "export")
 TARGET_S, TARGET_SPEEDUP, TARGET_MEMORY = 0.15, 2.0, 0.5
-PLANES_EXPORT_S = 240  # what exporting and verifying the planes graph at D=192 may take; not started with less left
+PLANES_EXPORT_S = 300  # what exporting and verifying the planes graph at D=192 may take; not started with less left
 # name -> (graph file kind, provider, what the row is)
 IMPLS = {
     "torch": ("", "", "torch eager, training formulation, fp32"),
@@ -211,8 +211,17 @@ def worker(args) -> None:
         if args.device == "cpu":
             provider = "cpu"
         graph = "planes" if kind == "planes" else "reference"
+        if provider != "cpu" and hasattr(ort, "preload_dlls"):
+            # CUDA and cuDNN from the nvidia-* wheels torch brought, when the system has none
+            try:
+                ort.preload_dlls()
+            except Exception as e:  # the session below says whether CUDA loaded
+                print(f"preload_dlls: {e}", file=sys.stderr)
         model = DepthModel(model_file(args.models, args.views, kind), provider=provider, graph=graph, io_binding=True,
                            cache_dir=args.cache)
+        if provider != "cpu" and model.provider == "CPUExecutionProvider":
+            # a CUDA provider that failed to load leaves onnxruntime on the CPU: minutes per view here
+            raise SystemExit(f"{provider} did not load in onnxruntime {ort.__version__} (it fell back to the CPU): check its CUDA/cuDNN libraries")
         for k, ids in enumerate(views):
             t0 = time.perf_counter()
             res = model.infer([images[i] for i in ids], [cams[i] for i in ids], hyp)
@@ -334,7 +343,7 @@ def main(argv=None) -> int:
         dry = args.dry_run or not (torch_cuda and ort_cuda)
         device = "cpu" if dry else "cuda"
         if dry:
-            why = "asked for (--dry-run)" if args.dry_run else ("torch has no CUDA" if not torch_cuda else "onnxruntime has no CUDAExecutionProvider (give --ort-path)")
+            why = "--dry-run given" if args.dry_run else ("torch has no CUDA" if not torch_cuda else "onnxruntime has no CUDAExecutionProvider (give --ort-path)")
             say(f"DRY RUN ({why}): 96x64, N=3, D=16, on the CPU; the runtime rows use the CPU provider with I/O binding on, "
                 "standing in for CUDA; no GPU figures")
             sizes, args.depth = [("96x64", 3)], 16

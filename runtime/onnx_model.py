@@ -136,7 +136,8 @@ class DepthModel:
     def describe(self) -> str:
         """One line for the user: what the model is and how it was loaded."""
         depths = ",".join(map(str, self.info.depths))
-        bound = ", inputs and features kept on the device" if self.io_binding else ""
+        kept = "images and features" if self.caches_features else "images"
+        bound = f", {kept} kept on the device" if self.io_binding else ""
         return (f"{self.path}: {self.info.arch}, N={self.views}, D={depths}, {self.precision}; provider {self.provider}{bound}, "
                 f"graph {self.graph_note}, loaded in {self.load_seconds:.1f} s ({self.graph_source})")
 

@@ -137,7 +137,7 @@ def test_bench_gpu_dry_run_checks_itself():
                            "--calls", "1"], capture_output=True, text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = proc.stdout
-    assert "DRY RUN (asked for (--dry-run))" in out and "skipped tensorrt: no GPU in a dry run" in out
+    assert "DRY RUN (--dry-run given)" in out and "skipped tensorrt: no GPU in a dry run" in out
     rows = [ln for ln in out.splitlines() if ln.startswith("| 96x64")]
     assert [r.split("|")[3].strip() for r in rows] == ["torch", "cuda", "cuda-fp16"]
     # fp32 runtime against torch: the same function; fp16: close

@@ -128,7 +128,7 @@ def bundled_pair():
 def test_io_binding_gives_the_plain_results_bit_for_bit(bundled_pair):
     plain, bound = bundled_pair
     assert bound.io_binding and not plain.io_binding and bound.caches_features
-    assert "kept on the device" in bound.describe()
+    assert "images and features kept on the device" in bound.describe()
     images, cams, hyp = random_views(3, 7, 64, 64, 192, 3.0)
     # sliding references (features reused) and one with a repeated source
     for ids in ([0, 1, 2, 3, 4], [1, 2, 3, 4, 5], [2, 3, 4, 5, 6], [6, 5, 5, 4, 0]):
