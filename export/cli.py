@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth-sampling", choices=["linear", "inverse"], help="default hypothesis sampling recorded for the runtime")
     p.add_argument("--fusion-conf", type=finite, help="record the photometric threshold calibrated for this model (pva.fusion_conf; fusion uses it when the user gives none)")
     p.add_argument("--graph", choices=["planes", "reference", "both"], default="planes",
-                   help="formulation: planes (default; tuned for CPUs), reference (the 3D-volume graph GPUs run faster), "
+                   help="formulation: planes (default; tuned for CPUs), reference (the 3D-volume graph, for GPUs), "
                    "or both: OUT.onnx and OUT.reference.onnx, the runtime loading the one that suits its provider")
     p.add_argument("--precision", choices=["fp32", "fp16"], default="fp32",
                    help="fp16: weights and activations in float16 (for GPUs; inputs and outputs stay float32), see docs/gpu.md")
