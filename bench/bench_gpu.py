@@ -347,6 +347,9 @@ def main(argv=None) -> int:
             say(f"DRY RUN ({why}): 96x64, N=3, D=16, on the CPU; the runtime rows use the CPU provider with I/O binding on, "
                 "standing in for CUDA; no GPU figures")
             sizes, args.depth = [("96x64", 3)], 16
+            if args.models:
+                say("dry run: --models left aside (its graphs are for the real sizes); exporting the tiny ones")
+                args.models = None
             if "tensorrt" in impls or "tensorrt-2" in impls:
                 skipped.append("tensorrt: no GPU in a dry run")
             impls = [i for i in impls if not i.startswith("tensorrt")]
