@@ -90,6 +90,7 @@ def main() -> None:
     import numpy as np
 
     work = args.work or tempfile.mkdtemp(prefix="bench_graph_")
+    os.makedirs(work, exist_ok=True)
     me = os.path.abspath(__file__)
     common = ["--arch", args.arch, "--views", str(args.views), "--depth", str(args.depth)]
     graphs = {"loops": "1", "unrolled": "0"}

@@ -258,7 +258,9 @@ def export_onnx(
     cfg = net.config
     info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, 1, source_sha256, fusion_conf)
 
-    trace_h, trace_w = 128, 160
+    # small: the tracer runs the network eagerly (at 128x160 that was most of an
+    # export); a size baked into the graph then fails the verification at verify_size
+    trace_h, trace_w = 64, 96
     feeds = example_inputs(views, depths[0], trace_h, trace_w)
     dynamic = {
         "images": {0: "B", 3: "H", 4: "W"},
