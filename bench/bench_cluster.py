@@ -1,39 +1,37 @@
-"""Scenes per hour through ``pva-infer --ray`` with 1 and 2 workers, against the plain
-single-process ``pva-infer`` on the same scenes, side by side on this machine.
+"""What going through Ray costs: ``pva-infer --ray`` with one worker against the plain
+``pva-infer`` on the same scenes, in interleaved rounds on this machine.
 
-    python bench/bench_cluster.py                      # 2 generated scenes, 5 views 640x480, bundled model (N=5, D=192)
-    python bench/bench_cluster.py --scenes 3 --levels 3
+    python bench/bench_cluster.py                      # 2 generated scenes, 5 views 640x480, bundled model (N=5, D=192), 3 rounds
+    python bench/bench_cluster.py --two-workers        # also --ray local --workers 2 (scenes per hour)
 
 Each configuration is the command a user types, timed as a whole (wall clock):
 
 - ``plain``: ``pva-infer SCENE`` once per scene (all CPUs as onnxruntime threads);
-- ``ray-W``: ``pva-infer --ray local --workers W --cpus-per-worker C/W FOLDER``
-  (starts a local Ray cluster of C = all CPUs, W actors each loading the model).
+- ``ray-local``: ``pva-infer --ray local --workers 1 --cpus-per-worker C FOLDER``: the
+  command starts a local Ray cluster of C = all CPUs, and stops it at the end;
+- ``ray-address``: ``pva-infer --ray 127.0.0.1:PORT --workers 1 --cpus-per-worker C
+  FOLDER`` on a cluster started once before the rounds (``ray start --head`` on
+  loopback, C CPUs, no dashboard) and stopped by this script whatever happens (only
+  the processes of that cluster: never ``ray stop``, which stops every cluster of the
+  user).
 
-Reported: wall seconds, scenes per hour, the per-view network time from the
-summaries (median), and the overhead of going through Ray: (ray-1 wall - plain
-wall) / views, with the fixed part (cluster start, actor and model load) shown
-apart as ``ray start`` (the same ray-1 command re-run on its finished outputs, where
-every view is resumed and only fusion runs, minus the plain re-run of the same).
-Outputs of every Ray run are compared byte for byte with the plain run's.
+The rounds are interleaved (plain, ray-local, ray-address, the order rotated by one
+each round) so that every configuration meets the same background load; each round
+gives its own ratio (ray wall - plain wall) / plain wall, and the median of the rounds
+is the result. Also reported, from the runs' ``summary.json``: the median network
+time per view (how hard the load hit that configuration), ``outside`` = wall minus
+the time spent in views and fusion (start-up, model loads, Python, Ray: what the
+configuration adds around the same work, less exposed to the load than the wall
+time), and for the Ray runs the start-up until every actor held its model and the
+per-view overhead (the driver's round trip of a view task minus the worker's own time
+on it). The graph cache (``PVA_CACHE_DIR``) is a folder of this run, filled before the
+first round, so every configuration loads the model the same way. Outputs of every
+Ray run are compared byte for byte with the plain run's (summary and report left out:
+timings, dates).
 
-Measured 2026-12-17 on the 2-core machine while other jobs kept its load average at
-6-15 (so the wall times are dominated by that load, and the order of the runs in a
-round matters more than Ray does; one round each, levels 1, 640x480, N=5, D=192):
-
-    2 scenes x 5 views:  plain 212.4 s (33.9 scenes/h, 20.65 s/view)  ray-1 144.4 s (49.9/h, 12.20 s/view)  ray-2 116.9 s (61.6/h)
-    1 scene  x 5 views:  plain  79.9 s (45.1 scenes/h, 13.74 s/view)  ray-1  63.9 s (56.3/h,  8.40 s/view)  ray-2  49.0 s (73.5/h)
-    ray start (local cluster + actor + model load, per command): 11.6 s and 7.1 s; outputs byte-identical in every run
-
-Ray came out faster only because the plain run met more of the other jobs' load: the
-per-view network time differs as much between the two plain runs (20.6 vs 13.7 s) as
-between plain and Ray. What the numbers do bound: the per-view cost of going through
-Ray (a remote call returning a few hundred bytes; maps stay on disk) is below what this
-load lets one measure, and the fixed cost is the cluster start, 7-12 s per command here
-(with --ray ADDRESS on a running cluster only the actors' model load, ~1.5 s, remains).
-Unloaded (3.2 s/view network), a single 5-view scene would pay that fixed cost on ~16 s
-of work, more than the 10% target; it is amortised over a folder of scenes or a
-long-running cluster. Re-measure on a quiet machine with ``--repeat 3``.
+Measured 2026-12-17 on a 2-core x86_64 CPU (ray 2.61, onnxruntime 1.32), levels 1,
+while other jobs kept the load average at 3-4 (see docs/cluster.md for the table and
+what it means): results below are filled in by the run that measured them.
 """
 from __future__ import annotations
 
@@ -41,6 +39,8 @@ import argparse
 import json
 import os
 import shutil
+import signal
+import socket
 import statistics
 import subprocess
 import sys
@@ -51,10 +51,12 @@ from pathlib import Path
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import fmt_table  # noqa: E402
 
+ENV = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
 
-def timed(cmd: list[str]) -> float:
+
+def timed(cmd: list[str], env: dict) -> float:
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "RAY_USAGE_STATS_ENABLED": "0"})
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed:\n{proc.stderr[-3000:]}")
     return time.perf_counter() - t0
@@ -64,12 +66,86 @@ def outputs(folder: Path) -> dict[str, bytes]:
     return {
         str(p.relative_to(folder)): p.read_bytes()
         for p in sorted(folder.rglob("*"))
-        if p.is_file() and p.name != "summary.json" and ".pva" not in p.parts
+        if p.is_file() and p.name not in ("summary.json", "report.html") and ".pva" not in p.parts
     }
 
 
-def view_seconds(folder: Path) -> list[float]:
-    return [v["seconds"] for s in sorted(folder.rglob("summary.json")) for v in json.loads(s.read_text())["views"]]
+def summaries(folder: Path) -> list[dict]:
+    return [json.loads(s.read_text()) for s in sorted(folder.rglob("summary.json"))]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def session_members(sid: int) -> list[int]:
+    """Processes of session ``sid``: the head started in its own session and
+    everything it spawned (Ray's processes do not leave the session)."""
+    pids = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                if int((p / "stat").read_text().rsplit(")", 1)[1].split()[3]) == sid:
+                    pids.append(int(p.name))
+            except (OSError, ValueError, IndexError):
+                pass
+    return pids
+
+
+class Head:
+    """``ray start --head`` on loopback in a session of its own; :meth:`stop` kills that
+    session's processes (and nothing else)."""
+
+    def __init__(self, cpus: int, env: dict):
+        self.temp = tempfile.mkdtemp(prefix="pvaray", dir="/tmp")  # Ray's socket paths must stay short
+        self.address = f"127.0.0.1:{free_port()}"
+        self.proc = subprocess.Popen(
+            ["ray", "start", "--head", f"--port={self.address.split(':')[1]}", f"--num-cpus={cpus}", "--node-ip-address=127.0.0.1",
+             "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={self.temp}"],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+        )
+        try:
+            out, _ = self.proc.communicate(timeout=180)
+        except BaseException:
+            self.stop()
+            raise
+        if self.proc.returncode != 0:
+            self.stop()
+            raise SystemExit(f"ray start --head failed:\n{out[-3000:]}")
+
+    def stop(self) -> None:
+        for _ in range(5):
+            pids = session_members(self.proc.pid)
+            for pid in pids:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass
+            if not pids:
+                break
+            time.sleep(1)
+        shutil.rmtree(self.temp, ignore_errors=True)
+
+
+def measure(out: Path, cmds: list[list[str]], env: dict) -> dict:
+    """One configuration's commands, writing under ``out`` (emptied first)."""
+    shutil.rmtree(out, ignore_errors=True)
+    wall = sum(timed(cmd, env) for cmd in cmds)
+    runs = summaries(out)
+    views = [v["seconds"] for s in runs for v in s["views"]]
+    busy = sum(views) + sum(s["fusion"]["seconds"] for s in runs if s.get("fusion"))
+    row: dict = {"wall": wall, "views": views, "outside": wall - busy, "startup": None, "overhead": None}
+    clusters = [s["cluster"] for s in runs if "cluster" in s]
+    if clusters:
+        row["startup"] = clusters[0]["startup_seconds"]
+        row["overhead"] = statistics.median(c["view_overhead_seconds"] for c in clusters)
+    return row
+
+
+def med(values: list[float]) -> float:
+    return statistics.median(values)
 
 
 def main() -> int:
@@ -79,8 +155,9 @@ def main() -> int:
     p.add_argument("--size", default="640x480")
     p.add_argument("--levels", type=int, default=1, help="pyramid levels (1: the network alone per view, the overhead target)")
     p.add_argument("--cpus", type=int, default=os.cpu_count() or 1)
-    p.add_argument("--repeat", type=int, default=1, help="interleaved rounds; medians are reported")
-    p.add_argument("--keep", help="work folder to keep (default: a temporary one)")
+    p.add_argument("--repeat", type=int, default=3, help="interleaved rounds; per-round ratios and their median are reported")
+    p.add_argument("--two-workers", action="store_true", help="also --ray local --workers 2 (1 CPU each)")
+    p.add_argument("--keep", help="work folder to keep (default: a temporary one, removed)")
     args = p.parse_args()
     work = Path(args.keep or tempfile.mkdtemp(prefix="bench-cluster-"))
     scenes = work / "scenes"
@@ -88,44 +165,70 @@ def main() -> int:
         if not (scenes / f"s{i}").is_dir():
             subprocess.run(["pva-synth", "scene", str(scenes / f"s{i}"), "--seed", str(100200 + i), "--views", str(args.views),
                             "--size", args.size, "--depth-num", "192"], check=True, capture_output=True)
+    env = {**ENV, "PVA_CACHE_DIR": str(work / "cache")}
+    subprocess.run([sys.executable, "-c", "from pvamvs.runtime.onnx_model import DepthModel; from pvamvs.runtime.bundled import bundled_model_path; "
+                    "DepthModel(bundled_model_path())"], check=True, env=env)  # the graph cache, filled once for everyone
     flags = ["--levels", str(args.levels), "--no-preview"]
-    rows: list[list[str]] = []
-    runs: dict[str, list[float]] = {"plain": [], "ray-1": [], "ray-2": []}
-    secs: dict[str, list[float]] = {k: [] for k in runs}
-    same = {"plain": "-"}
-    starts = []
-    plain = work / "plain"
-    for _ in range(args.repeat):  # interleaved, so that the configurations share the machine's load
-        for old in ("plain", "ray1", "ray2"):
-            shutil.rmtree(work / old, ignore_errors=True)
-        runs["plain"].append(sum(timed(["pva-infer", str(scenes / f"s{i}"), "-o", str(plain / f"s{i}"), *flags]) for i in range(args.scenes)))
-        secs["plain"] += view_seconds(plain)  # before the re-run below, whose summaries list no views
-        rerun_plain = sum(timed(["pva-infer", str(scenes / f"s{i}"), "-o", str(plain / f"s{i}"), *flags]) for i in range(args.scenes))
-        ref = {i: outputs(plain / f"s{i}") for i in range(args.scenes)}
-        for w in (1, 2):
-            out = work / f"ray{w}"
-            name = f"ray-{w}"
-            cmd = ["pva-infer", "--ray", "local", "--workers", str(w), "--cpus-per-worker", str(max(1, args.cpus // w)), str(scenes), "-o", str(out), *flags]
-            runs[name].append(timed(cmd))
-            secs[name] += view_seconds(out)
-            if w == 1:
-                starts.append(timed(cmd) - rerun_plain)
-            equal = all(outputs(out / f"s{i}") == ref[i] for i in range(args.scenes))
-            same[name] = "yes" if equal and same.get(name, "yes") == "yes" else "NO"
-    walls = {k: statistics.median(v) for k, v in runs.items()}
-    start = statistics.median(starts)
+    names = [f"s{i}" for i in range(args.scenes)]
+    loads: list[float] = []
+    head = None
+    # SIGTERM (a killed bench) unwinds through the finally below like Ctrl-C does.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    try:
+        head = Head(args.cpus, env)
+
+        def ray_cmd(address: str, workers: int) -> list[list[str]]:
+            return [["pva-infer", "--ray", address, "--workers", str(workers), "--cpus-per-worker", str(max(1, args.cpus // workers)),
+                     str(scenes), "-o", str(work / "out"), *flags]]
+
+        configs = {
+            "plain": [["pva-infer", str(scenes / s), "-o", str(work / "out" / s), *flags] for s in names],
+            "ray-local": ray_cmd("local", 1),
+            "ray-address": ray_cmd(head.address, 1),
+        }
+        if args.two_workers:
+            configs["ray-local-2"] = ray_cmd("local", 2)
+        rows: dict[str, list[dict]] = {k: [] for k in configs}
+        order = list(configs)
+        for r in range(args.repeat):
+            turn = order[r % len(order):] + order[: r % len(order)]
+            ref: dict | None = None
+            done: dict[str, dict] = {}
+            for name in turn:
+                row = measure(work / "out", configs[name], env)
+                row["files"] = {s: outputs(work / "out" / s) for s in names}
+                if name == "plain":
+                    ref = row["files"]
+                done[name] = row
+                loads.append(os.getloadavg()[0])
+            for name, row in done.items():
+                row["equal"] = row.pop("files") == ref
+                rows[name].append(row)
+            print(f"round {r + 1}: " + ", ".join(f"{n} {done[n]['wall']:.1f} s" for n in turn) + f"; load {loads[-1]:.1f}", flush=True)
+    finally:
+        if head is not None:
+            head.stop()
+        if not args.keep:
+            shutil.rmtree(work, ignore_errors=True)
+    plain = rows["plain"]
     views = args.scenes * args.views
-    for name, wall in walls.items():
-        rows.append([
-            name, f"{wall:.1f}", f"{3600 * args.scenes / wall:.1f}", f"{statistics.median(secs[name]):.2f}",
-            f"{(wall - walls['plain']) / views:+.2f}" if name != "plain" else "-", f"{wall / walls['plain']:.3f}", same[name],
+    table = []
+    for name, runs in rows.items():
+        ratios = [(x["wall"] - b["wall"]) / b["wall"] for x, b in zip(runs, plain)]
+        table.append([
+            name, f"{med([x['wall'] for x in runs]):.1f}", f"{3600 * args.scenes / med([x['wall'] for x in runs]):.1f}",
+            f"{med([v for x in runs for v in x['views']]):.2f}", f"{med([x['outside'] for x in runs]):.1f}",
+            "-" if name == "plain" else " ".join(f"{100 * q:+.1f}%" for q in ratios),
+            "-" if name == "plain" else f"{100 * med(ratios):+.1f}%",
+            "-" if name == "plain" else f"{med([x['startup'] for x in runs]):.1f}",
+            "-" if name == "plain" else f"{1000 * med([x['overhead'] for x in runs]):.1f}",
+            "-" if name == "plain" else ("yes" if all(x["equal"] for x in runs) else "NO"),
         ])
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"{args.scenes} scenes x {args.views} views {args.size}, levels {args.levels}, bundled model, {args.cpus} CPUs, "
-          f"median of {args.repeat} interleaved rounds, load average at the end {load:.1f}; work folder {work}")
-    print(fmt_table(["run", "wall s", "scenes/hour", "net s/view (median)", "overhead s/view vs plain", "x plain", "bytes equal"], rows))
-    print(f"ray start (cluster + actor + model load, fixed per command): {start:.1f} s; "
-          f"per-view overhead without it: {(walls['ray-1'] - walls['plain'] - start) / views:+.2f} s")
+    print(f"{args.scenes} scenes x {args.views} views {args.size}, levels {args.levels}, bundled model (N=5, D=192), {args.cpus} CPUs, "
+          f"{args.repeat} interleaved rounds; load average (1 min) during the runs {min(loads):.1f}-{max(loads):.1f}, median {med(loads):.1f}")
+    print(fmt_table(["run", "wall s (median)", "scenes/hour", "net s/view", "outside s", "vs plain, per round", "vs plain (median)",
+                     "start-up s", "overhead ms/view", "bytes equal"], table))
+    print(f"outside: wall minus the time in views and fusion; start-up: until every actor held its model; {views} views per run")
     return 0
 
 

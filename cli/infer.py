@@ -150,9 +150,10 @@ def run_cluster(args: argparse.Namespace, options: ReconstructOptions) -> int:
             say(f"{name}: warning: {w}")
         cloud = f", fused {fused.points} points into {fused.path}" if fused is not None else ""
         say(f"{name}: {len(result.views)} views, {len(result.resumed)} resumed from an earlier run, {len(result.skipped)} skipped{cloud}; wrote {out_dir}")
-    say(f"{len(jobs)} scene(s), {views} views in {run_.seconds:.1f} s on a cluster with {run_.resources}")
+    say(f"{len(jobs)} scene(s), {views} views in {run_.seconds:.1f} s ({run_.startup_seconds:.1f} s until the workers held the model) on a cluster with {run_.resources}")
     shares = ", ".join(
-        f"worker {w.index} ({w.node}, pid {'/'.join(map(str, w.pids))}) {w.views} views ({100 * w.views / max(views, 1):.0f}%), {w.fusions} fusions"
+        f"worker {w.index} ({w.node}, pid {'/'.join(map(str, w.pids))}, model loaded in {w.load_seconds:.1f} s, graph: {w.graph}) "
+        f"{w.views} views ({100 * w.views / max(views, 1):.0f}%), {w.fusions} fusions"
         for w in run_.workers
     )
     say(f"{len(run_.workers)} workers ran: {shares}")

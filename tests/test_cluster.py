@@ -95,6 +95,14 @@ def test_three_scenes_on_two_workers_equal_single_runs(data, tmp_path, local_ray
     assert sum(w.fusions for w in run.workers) == SCENES
     summary = run.scenes["s0"].summary
     assert summary["cluster"]["workers"] == 2 and sum(summary["cluster"]["views_per_worker"].values()) == 5
+    assert 0 <= summary["cluster"]["view_overhead_seconds"] and 0 < summary["cluster"]["startup_seconds"] < run.seconds
+    # The same run again: every view is done, so one of the two actors started is
+    # killed before it gets work, and the other only fuses.
+    again = reconstruct_on_ray(bundled_model_path(), jobs(data, tmp_path), options(), ClusterOptions(workers=2))
+    assert [(w.views, w.fusions) for w in again.workers] == [(0, SCENES)]
+    assert all(sorted(rec.result.resumed) == list(range(5)) for rec in again.scenes.values())
+    for i in range(SCENES):
+        assert outputs(tmp_path / f"s{i}") == outputs(data / "plain" / f"s{i}"), f"scene s{i} differs after the re-run"
 
 
 def actor_pids() -> list[int]:
@@ -173,15 +181,18 @@ def processes_of(folder: str) -> list[int]:
 
 @pytest.fixture(scope="module")
 def head_and_worker():
-    """``ray start --head`` and a second ``ray start`` node on 127.0.0.1, 1 CPU each."""
+    """``ray start --head`` and a second ``ray start`` node on 127.0.0.1, 1 CPU each.
+
+    The nodes get a graph-cache folder of their own that stays empty as long as the
+    actors follow the driver's ``PVA_CACHE_DIR`` (the tests' cache, filled by ``data``)."""
     tmp = tempfile.mkdtemp(prefix="pvaray", dir="/tmp")
     port = free_port()
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "PVA_CACHE_DIR": os.path.join(tmp, "nodes-cache")}
     common = ["--num-cpus=1", "--node-ip-address=127.0.0.1", "--disable-usage-stats"]
     try:
         run_cmd("ray", "start", "--head", f"--port={port}", f"--temp-dir={tmp}", "--include-dashboard=false", *common, env=env, timeout=120)
         run_cmd("ray", "start", f"--address=127.0.0.1:{port}", *common, env=env, timeout=120)
-        yield f"127.0.0.1:{port}"
+        yield f"127.0.0.1:{port}", os.path.join(tmp, "nodes-cache")
     finally:
         for _ in range(3):
             pids = processes_of(tmp)
@@ -197,11 +208,15 @@ def head_and_worker():
 
 
 def test_pva_infer_on_a_head_and_worker_pair(data, tmp_path, head_and_worker):
+    address, nodes_cache = head_and_worker
     out = tmp_path / "out"
-    proc = run_cmd("pva-infer", "--ray", head_and_worker, "--workers", "2", str(data / "scenes"), "-o", str(out), *FLAGS, timeout=600)
+    proc = run_cmd("pva-infer", "--ray", address, "--workers", "2", str(data / "scenes"), "-o", str(out), *FLAGS, timeout=600)
     for i in range(SCENES):
         assert outputs(out / f"s{i}") == outputs(data / "plain" / f"s{i}"), f"scene s{i} differs"
     assert "2 workers ran" in proc.stderr and "'CPU': 2.0" in proc.stderr
+    # Both actors loaded the optimised graph from the driver's cache, not the nodes' own.
+    assert proc.stderr.count("graph: cache)") == 2, proc.stderr
+    assert not os.path.exists(nodes_cache)
 
 
 def _default_sigint():
@@ -211,7 +226,7 @@ def _default_sigint():
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_interrupted_driver_leaves_complete_files_and_resumes(data, tmp_path, head_and_worker, sig):
     out = tmp_path / "out"
-    cmd = ["pva-infer", "--ray", head_and_worker, "--workers", "2", str(data / "scenes"), "-o", str(out), *FLAGS]
+    cmd = ["pva-infer", "--ray", head_and_worker[0], "--workers", "2", str(data / "scenes"), "-o", str(out), *FLAGS]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
     deadline = time.time() + 300
     records = lambda: sum(len(os.listdir(d)) for d in out.glob("s*/.pva/views"))  # noqa: E731
