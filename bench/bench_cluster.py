@@ -6,7 +6,9 @@
 
 Each configuration is the command a user types, timed as a whole (wall clock):
 
-- ``plain``: ``pva-infer SCENE`` once per scene (all CPUs as onnxruntime threads);
+- ``plain``: ``pva-infer SCENE`` once per scene (onnxruntime's default threads: one
+  per core, pinned), and ``plain --threads C`` (C threads, not pinned, as a Ray worker
+  runs them);
 - ``ray-local``: ``pva-infer --ray local --workers 1 --cpus-per-worker C FOLDER``: the
   command starts a local Ray cluster of C = all CPUs, and stops it at the end;
 - ``ray-address``: ``pva-infer --ray 127.0.0.1:PORT --workers 1 --cpus-per-worker C
@@ -15,8 +17,8 @@ Each configuration is the command a user types, timed as a whole (wall clock):
   the processes of that cluster: never ``ray stop``, which stops every cluster of the
   user).
 
-The rounds are interleaved (plain, ray-local, ray-address, the order rotated by one
-each round) so that every configuration meets the same background load; each round
+The rounds are interleaved (every configuration once per round, the order rotated
+by one each round) so that every configuration meets the same background load; each round
 gives its own ratio (ray wall - plain wall) / plain wall, and the median of the rounds
 is the result. Also reported, from the runs' ``summary.json``: the median network
 time per view (how hard the load hit that configuration), ``outside`` = wall minus
@@ -29,9 +31,23 @@ first round, so every configuration loads the model the same way. Outputs of eve
 Ray run are compared byte for byte with the plain run's (summary and report left out:
 timings, dates).
 
-Measured 2026-12-17 on a 2-core x86_64 CPU (ray 2.61, onnxruntime 1.32), levels 1,
-while other jobs kept the load average at 3-4 (see docs/cluster.md for the table and
-what it means): results below are filled in by the run that measured them.
+Measured 2026-12-17 on a 2-core x86_64 CPU (ray 2.61, onnxruntime 1.32) with
+``python bench/bench_cluster.py`` while other jobs kept the load average at 8.0-16.6
+(median 10.4):
+
+    run                wall s  net s/view  outside s  vs plain, per round (median)   start-up s  overhead/view  bytes equal
+    plain               185.7       17.38        8.4  -                              -           -              -
+    plain --threads 2   251.9       21.34       11.0  -                              -           -              yes
+    ray-local           200.8       16.63       22.0  -13.7% +8.1% -6.6% (-6.6%)     17.5        9.5 ms         yes
+    ray-address         134.1       12.64        8.0  -43.7% -15.1% -14.5% (-15.1%)  5.5         7.1 ms         yes
+
+A second run (load 8.8-12.7, without the ``--threads`` row): medians -24.5% and
+-21.9%. The 10% target is met by ``--ray ADDRESS`` (no fixed cost beyond the plain
+commands', ~7-11 ms per view) and, on these runs, by ``--ray local``, whose cluster
+start costs +13.6 s per command (outside 22.0 against 8.4 s): within 10% only while
+the plain run takes more than ~140 s at this load. The network time per view differs
+between configurations by more than Ray's whole cost (same code, same bytes): the
+load, not Ray, sets the wall times. What the numbers mean: docs/cluster.md.
 """
 from __future__ import annotations
 
@@ -183,6 +199,10 @@ def main() -> int:
 
         configs = {
             "plain": [["pva-infer", str(scenes / s), "-o", str(work / "out" / s), *flags] for s in names],
+            # onnxruntime pins its threads when their number is left to it (a plain
+            # run's default) and not when it is given (a Ray worker's): the plain run
+            # with --threads C runs the network exactly as a worker does.
+            f"plain --threads {args.cpus}": [["pva-infer", str(scenes / s), "-o", str(work / "out" / s), "--threads", str(args.cpus), *flags] for s in names],
             "ray-local": ray_cmd("local", 1),
             "ray-address": ray_cmd(head.address, 1),
         }
@@ -210,24 +230,22 @@ def main() -> int:
             head.stop()
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)
-    plain = rows["plain"]
     views = args.scenes * args.views
     table = []
     for name, runs in rows.items():
-        ratios = [(x["wall"] - b["wall"]) / b["wall"] for x, b in zip(runs, plain)]
-        table.append([
-            name, f"{med([x['wall'] for x in runs]):.1f}", f"{3600 * args.scenes / med([x['wall'] for x in runs]):.1f}",
-            f"{med([v for x in runs for v in x['views']]):.2f}", f"{med([x['outside'] for x in runs]):.1f}",
-            "-" if name == "plain" else " ".join(f"{100 * q:+.1f}%" for q in ratios),
-            "-" if name == "plain" else f"{100 * med(ratios):+.1f}%",
-            "-" if name == "plain" else f"{med([x['startup'] for x in runs]):.1f}",
-            "-" if name == "plain" else f"{1000 * med([x['overhead'] for x in runs]):.1f}",
-            "-" if name == "plain" else ("yes" if all(x["equal"] for x in runs) else "NO"),
-        ])
+        ray = name.startswith("ray")
+        cells = [name, f"{med([x['wall'] for x in runs]):.1f}", f"{3600 * args.scenes / med([x['wall'] for x in runs]):.1f}",
+                 f"{med([v for x in runs for v in x['views']]):.2f}", f"{med([x['outside'] for x in runs]):.1f}"]
+        for base in ("plain", f"plain --threads {args.cpus}"):
+            ratios = [(x["wall"] - b["wall"]) / b["wall"] for x, b in zip(runs, rows[base])]
+            cells.append(" ".join(f"{100 * q:+.1f}%" for q in ratios) + f" (median {100 * med(ratios):+.1f}%)" if ray else "-")
+        cells += [f"{med([x['startup'] for x in runs]):.1f}" if ray else "-", f"{1000 * med([x['overhead'] for x in runs]):.1f}" if ray else "-",
+                  "yes" if all(x["equal"] for x in runs) else "NO"]
+        table.append(cells)
     print(f"{args.scenes} scenes x {args.views} views {args.size}, levels {args.levels}, bundled model (N=5, D=192), {args.cpus} CPUs, "
           f"{args.repeat} interleaved rounds; load average (1 min) during the runs {min(loads):.1f}-{max(loads):.1f}, median {med(loads):.1f}")
-    print(fmt_table(["run", "wall s (median)", "scenes/hour", "net s/view", "outside s", "vs plain, per round", "vs plain (median)",
-                     "start-up s", "overhead ms/view", "bytes equal"], table))
+    print(fmt_table(["run", "wall s (median)", "scenes/hour", "net s/view", "outside s", "vs plain, per round",
+                     f"vs plain --threads {args.cpus}, per round", "start-up s", "overhead ms/view", "bytes equal"], table))
     print(f"outside: wall minus the time in views and fusion; start-up: until every actor held its model; {views} views per run")
     return 0
 
