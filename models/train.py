@@ -79,6 +79,7 @@ class TrainOptions:
     resume: str | None = None
     init: str | None = None  # start from these weights (fresh optimizer and schedule)
     ce_weight: float = 0.0  # weight of plane_cross_entropy added to the paper's L1 (0: the paper's loss)
+    bn_eval: bool = False  # BatchNorm layers use (and keep) their running statistics while training
     keep_epochs: bool = True
     extra: dict = field(default_factory=dict)
 
@@ -196,15 +197,27 @@ def summarise(parts: list[dict]) -> dict:
     }
 
 
+def set_training(model: torch.nn.Module, bn_eval: bool = False) -> None:
+    """``model.train()``; with ``bn_eval`` every BatchNorm stays in eval mode:
+    it normalises with its running statistics and does not update them (its
+    affine still learns). Needed for weights recovered from an exported
+    model, whose gate BatchNorm is an identity holding no real statistics."""
+    model.train()
+    if bn_eval:
+        for m in model.modules():
+            if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+                m.eval()
+
+
 @torch.no_grad()
-def validate(model: DepthNet, loader: DataLoader, device: torch.device) -> dict:
+def validate(model: DepthNet, loader: DataLoader, device: torch.device, bn_eval: bool = False) -> dict:
     model.eval()
     parts = []
     for batch in loader:
         batch = to_device(batch, device)
         out = model(*network_inputs(batch))
         parts.append(depth_errors(out["depth"], batch["depth"], batch["mask"]))
-    model.train()
+    set_training(model, bn_eval)
     return summarise(parts)
 
 
@@ -350,7 +363,7 @@ def _train(opts: TrainOptions, d: Dist, device: torch.device, log: RunLog) -> li
 
     val_loader = DataLoader(val_set, batch_size=1, shuffle=False, num_workers=opts.workers) if (val_set is not None and d.main) else None
     history: list[dict] = []
-    net.train()
+    set_training(net, opts.bn_eval)
     for epoch in range(start_epoch, opts.epochs):
         train_set.set_epoch(epoch)
         order = epoch_order(len(train_set), opts.seed, epoch, d)[: steps * opts.batch_size]
@@ -390,7 +403,7 @@ def _train(opts: TrainOptions, d: Dist, device: torch.device, log: RunLog) -> li
             if stop:
                 log.line(f"stopped after {global_step} steps (--max-steps); resume with --resume auto")
                 return history
-        metrics = validate(model, val_loader, device) if val_loader is not None else {}
+        metrics = validate(model, val_loader, device, opts.bn_eval) if val_loader is not None else {}
         if d.main:
             minutes = (time.perf_counter() - t_epoch) / 60
             if metrics:
@@ -459,6 +472,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("-o", "--out", dest="out_dir", required=True, help="run folder: checkpoints, train.log, metrics.jsonl")
     g.add_argument("--resume", help="checkpoint to continue from, or 'auto' for RUN_DIR/latest.ckpt if present")
     g.add_argument("--ce-weight", type=nonneg_float, default=0.0, help="add this times the cross-entropy of the probability volume at the ground-truth plane to the L1 loss (default 0: the paper's loss)")
+    g.add_argument("--bn-eval", action="store_true", help="keep BatchNorm layers in eval mode (running statistics, not updated): for --init weights recovered from an ONNX file")
     g.add_argument("--init", metavar="CKPT", help="start from this checkpoint's weights (any N and D; new optimizer and schedule)")
     g.add_argument("--save-every", type=positive(int), help="also write latest.ckpt every N steps")
     g.add_argument("--max-steps", type=positive(int), help="stop after N steps in total (resumable)")

@@ -1,7 +1,7 @@
 """``python -m pvamvs.synthetic``: write synthetic scenes, datasets and ground-truth clouds.
 
-    scene OUT --seed S [--views N] [--size WxH] [--rig arc|walk] [--mix M] [--depth-num D]
-    scenes OUT --seeds A:B [--split NAME] [--rigs arc,walk] [--workers K] ...
+    scene OUT --seed S [--views N] [--size WxH] [--rig arc|walk|ring] [--mix M] [--camera default|real] [--depth-num D]
+    scenes OUT --seeds A:B [--split NAME] [--rigs arc,walk,ring] [--workers K] ...
     dtu OUT --seeds A:B [--lights L] ...
     gt-cloud SCENE -o OUT.ply [--step 4]
 
@@ -19,6 +19,7 @@ from pvamvs.core.cli_support import add_debug_flag, run_cli
 from pvamvs.synthetic.composition import MIXES
 from pvamvs.synthetic.generate import generate_dtu_layout, generate_scene, generate_scenes
 from pvamvs.synthetic.ground_truth import gt_points, median_scene_depth, read_scene_depths
+from pvamvs.synthetic.render import CAMERAS
 from pvamvs.synthetic.rigs import RIGS
 
 PROG = "pva-synth"
@@ -55,6 +56,11 @@ def _common(p: argparse.ArgumentParser) -> None:
     add_debug_flag(p)
 
 
+def _camera(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--camera", choices=CAMERAS, default="default",
+                   help="how views are photographed: default, or real (stronger vignetting, defocus, exposure and white-balance changes, noise, JPEG)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -63,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, required=True)
     p.add_argument("--rig", choices=RIGS, default="arc")
     _common(p)
+    _camera(p)
     p = sub.add_parser("scenes", help="many scenes, one folder per seed, and a list file")
     p.add_argument("out")
     p.add_argument("--seeds", type=_seeds, required=True)
@@ -71,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rig-weights", default=None, help="their probabilities (comma list)")
     p.add_argument("--workers", type=int, default=1)
     _common(p)
+    _camera(p)
     p = sub.add_parser("dtu", help="MVSNet's DTU training layout (shared rig, several lightings)")
     p.add_argument("out")
     p.add_argument("--seeds", type=_seeds, required=True)
@@ -95,6 +103,8 @@ def _scenes_chunk(job: tuple) -> None:
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     common = dict(n_views=args.views, size=args.size, mix=args.mix, depth_num=args.depth_num, heterogeneity=args.heterogeneity) if args.cmd != "gt-cloud" else {}
+    if args.cmd in ("scene", "scenes"):
+        common["camera"] = args.camera
     if args.cmd == "scene":
         s = generate_scene(args.out, args.seed, rig=args.rig, overwrite=args.overwrite, **common)
         print(f"{args.out}: {len(s.cameras)} views {s.size[0]}x{s.size[1]}, {s.content.n_objects} objects, rig {s.rig} ({time.perf_counter() - t0:.1f} s)")

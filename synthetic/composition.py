@@ -8,7 +8,10 @@ hits something (depth is defined at every pixel).
 
 Mixes (``MIXES``): ``train`` for the training seeds; ``holdout`` (other
 proportions, counts and sizes, more floating and thin objects) for validation
-on object mixes the model never saw; ``demo`` a tidy, varied one.
+on object mixes the model never saw; ``demo`` a tidy, varied one;
+``plaster`` closer to real captures of one object: a few objects clustered
+at the centre, most of them weakly textured (plaster, paint, matte
+plastic: shading does the work), and in most scenes a dark background.
 """
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ import numpy as np
 
 from pvamvs.synthetic.primitives import KINDS, Ground, Primitive, Room, rotation_zyx
 from pvamvs.synthetic.rigs import Rig
-from pvamvs.synthetic.textures import TEXTURE_SIZE, Texture, random_texture
+from pvamvs.synthetic.textures import TEXTURE_SIZE, Texture, dark_texture, plain_texture, random_texture
 
 
 @dataclass(frozen=True)
@@ -30,13 +33,20 @@ class ObjectMix:
     float_prob: float
     tilt_prob: float
     specular: tuple[float, float]
+    plain_prob: float = 0.0  # share of objects with a weakly textured material
+    dark_prob: float = 0.0  # share of scenes with a dark ground and room
+    centred: bool = False  # objects clustered at the region's centre (one subject)
 
 
 MIXES = {
     "train": ObjectMix("train", (("box", 0.45), ("ellipsoid", 0.3), ("cylinder", 0.25)), (4, 9), (0.12, 0.42), 0.25, 0.3, (0.0, 0.25)),
     "holdout": ObjectMix("holdout", (("box", 0.2), ("ellipsoid", 0.2), ("cylinder", 0.6)), (8, 13), (0.07, 0.3), 0.45, 0.6, (0.0, 0.4)),
     "demo": ObjectMix("demo", (("box", 0.35), ("ellipsoid", 0.35), ("cylinder", 0.3)), (6, 8), (0.15, 0.35), 0.2, 0.3, (0.05, 0.2)),
+    "plaster": ObjectMix("plaster", (("box", 0.25), ("ellipsoid", 0.4), ("cylinder", 0.35)), (3, 8), (0.12, 0.45), 0.2, 0.35, (0.0, 0.1),
+                         plain_prob=0.75, dark_prob=0.6, centred=True),
 }
+# Weakly textured materials of the plain objects and their odds.
+MATERIAL_ODDS = (("plaster", 0.5), ("paint", 0.3), ("plastic", 0.2))
 
 
 @dataclass
@@ -70,7 +80,7 @@ def _object(rng: np.random.Generator, mix: ObjectMix, rig: Rig, texture: int) ->
     rot = rotation_zyx(yaw, pitch, roll)
     # Radial placement with a bias to the centre so that objects overlap in depth.
     ang = rng.uniform(0, 2 * np.pi)
-    dist = r * np.sqrt(rng.uniform(0, 1)) * 1.1
+    dist = r * np.sqrt(rng.uniform(0, 1)) * (0.45 if mix.centred else 1.1)
     xy = rig.region_center[:2] + dist * np.array([np.cos(ang), np.sin(ang)])
     # Lowest point of the rotated shape above its centre (exact for boxes, an
     # upper bound for the others): resting objects touch the ground.
@@ -94,13 +104,18 @@ def _object(rng: np.random.Generator, mix: ObjectMix, rig: Rig, texture: int) ->
 def compose_scene(rng: np.random.Generator, rig: Rig, mix: ObjectMix) -> SceneContent:
     cam_centers = np.stack([c.center for c in rig.cameras])
     textures: list[Texture] = []
+    # drawn only for mixes that have them, so the older mixes keep their scenes
+    dark = mix.dark_prob > 0 and rng.random() < mix.dark_prob
 
-    def add_texture(world_per_tile: float) -> int:
-        textures.append(Texture(random_texture(rng), TEXTURE_SIZE / world_per_tile))
+    def add_texture(world_per_tile: float, image: np.ndarray | None = None) -> int:
+        textures.append(Texture(random_texture(rng) if image is None else image, TEXTURE_SIZE / world_per_tile))
         return len(textures) - 1
 
+    def background_texture(world_per_tile: float) -> int:
+        return add_texture(world_per_tile, dark_texture(rng) if dark else None)
+
     r = rig.region_radius
-    ground = Ground(center=np.zeros(3), size=np.ones(3), texture=add_texture(rng.uniform(0.6, 3.0) * r), specular=float(rng.uniform(0, 0.1)))
+    ground = Ground(center=np.zeros(3), size=np.ones(3), texture=background_texture(rng.uniform(0.6, 3.0) * r), specular=float(rng.uniform(0, 0.1)))
     pts = np.concatenate([cam_centers, rig.region_center[None] + [[r, r, 0], [-r, -r, 0]]])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     mid = (lo + hi) / 2
@@ -109,7 +124,7 @@ def compose_scene(rng: np.random.Generator, rig: Rig, mix: ObjectMix) -> SceneCo
     room = Room(
         center=np.array([mid[0], mid[1], height / 2]),
         size=np.array([half_xy[0], half_xy[1], height / 2]),
-        texture=add_texture(rng.uniform(1.0, 4.0) * r),
+        texture=background_texture(rng.uniform(1.0, 4.0) * r),
     )
     objects: list[Primitive] = []
     n = int(rng.integers(mix.count[0], mix.count[1] + 1))
@@ -119,7 +134,13 @@ def compose_scene(rng: np.random.Generator, rig: Rig, mix: ObjectMix) -> SceneCo
         obj = _object(rng, mix, rig, texture=-1)
         if not _clear_of_cameras(obj.center, obj.bounding_radius(), cam_centers, 0.4 * r):
             continue
-        obj.texture = add_texture(rng.uniform(0.25, 1.2) * r)
+        if mix.plain_prob > 0 and rng.random() < mix.plain_prob:
+            names = [k for k, _ in MATERIAL_ODDS]
+            odds = np.array([w for _, w in MATERIAL_ODDS])
+            image, obj.specular, obj.shininess = plain_texture(rng, str(rng.choice(names, p=odds / odds.sum())))
+            obj.texture = add_texture(rng.uniform(0.25, 1.2) * r, image)
+        else:
+            obj.texture = add_texture(rng.uniform(0.25, 1.2) * r)
         objects.append(obj)
     el = np.radians(rng.uniform(30.0, 75.0))
     az = rng.uniform(0, 2 * np.pi)

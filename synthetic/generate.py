@@ -34,6 +34,7 @@ def generate_scene(
     noise: bool = True,
     overwrite: bool = False,
     ss: int = 2,
+    camera: str = "default",
 ) -> RenderedScene:
     """Render scene ``seed`` and write it to ``out_dir``; returns it (in memory too).
 
@@ -42,7 +43,7 @@ def generate_scene(
     """
     out_dir = os.fspath(out_dir)
     prepare_folder(out_dir, overwrite)  # fail before minutes of rendering
-    scene = render_scene(seed, n_views, size, rig, mix, depth_num, heterogeneity, noise, 1, ss)
+    scene = render_scene(seed, n_views, size, rig, mix, depth_num, heterogeneity, noise, 1, ss, camera=camera)
     write_mvsnet_scene(out_dir, scene, overwrite=True)
     return scene
 

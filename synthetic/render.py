@@ -40,10 +40,43 @@ class ViewLook:
     blur_sigma: float = 0.0
     read_noise: float = 0.0
     shot_noise: float = 0.0
+    jpeg_quality: int = 0  # 0: no compression
 
 
-def random_look(rng: np.random.Generator, heterogeneity: float = 1.0, noise: bool = True) -> ViewLook:
-    """A view's appearance; ``heterogeneity`` 0 gives every view the same look."""
+# How views are photographed: "default" (the bundled model's training data) or
+# "real" (stronger camera effects of hand-held captures, JPEG files).
+CAMERAS = ("default", "real")
+
+
+def random_look(rng: np.random.Generator, heterogeneity: float = 1.0, noise: bool = True, camera: str = "default") -> ViewLook:
+    """A view's appearance; ``heterogeneity`` 0 gives every view the same look.
+
+    ``camera="real"`` draws the default look, then (from further draws, so
+    the default looks stay as they were) stronger vignetting, defocus more
+    often, wider exposure and white-balance differences between views, a
+    dimmer ambient (a studio with one key light), more sensor noise and JPEG
+    compression at quality 55-95.
+    """
+    if camera not in CAMERAS:
+        raise ValueError(f"unknown camera {camera!r} (choose from {', '.join(CAMERAS)})")
+    look = _default_look(rng, heterogeneity, noise)
+    if camera == "real":
+        h = float(heterogeneity)
+        look.vignetting = float(h * rng.uniform(0.0, 0.55))
+        look.blur_sigma = float(h * rng.uniform(0.2, 1.3)) if rng.random() < 0.6 else 0.0
+        look.exposure = float(1.0 + h * rng.uniform(-0.4, 0.35))
+        wb = 1.0 + h * rng.uniform(-0.12, 0.12, 3)
+        look.white_balance = (float(wb[0]), float(wb[1]), float(wb[2]))
+        look.ambient = float(rng.uniform(0.12, 0.35))
+        look.light_gain = float(rng.uniform(1.0, 1.6))
+        if noise:
+            look.read_noise = float(rng.uniform(0.004, 0.02))
+            look.shot_noise = float(rng.uniform(0.01, 0.035))
+        look.jpeg_quality = int(rng.integers(55, 96)) if rng.random() < 0.85 else 0
+    return look
+
+
+def _default_look(rng: np.random.Generator, heterogeneity: float, noise: bool) -> ViewLook:
     h = float(heterogeneity)
 
     def around(centre, spread, k=None):
@@ -220,7 +253,13 @@ def develop(radiance: np.ndarray, look: ViewLook, rng: np.random.Generator) -> n
     if look.read_noise > 0 or look.shot_noise > 0:
         sigma = np.sqrt(look.read_noise**2 + look.shot_noise**2 * np.clip(img, 0, 1))
         img = img + sigma * rng.standard_normal(img.shape).astype(np.float32)
-    return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+    out = (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+    if look.jpeg_quality > 0:  # blocking and ringing of a camera's JPEG files
+        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(look.jpeg_quality)])
+        decoded = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if ok else None
+        if decoded is not None:
+            out = decoded.reshape(out.shape)
+    return out
 
 
 def render_view(

@@ -1,4 +1,4 @@
-"""Camera rigs: DTU-like object-centred arcs and walk-throughs.
+"""Camera rigs: DTU-like object-centred arcs, rings around one object, and walk-throughs.
 
 A rig is a list of cameras (``pvamvs.core.camera.Camera``: K in image
 pixels, world->camera extrinsic with x right, y down, z forward; world z up)
@@ -12,7 +12,7 @@ import numpy as np
 
 from pvamvs.core.camera import Camera
 
-RIGS = ("arc", "walk")
+RIGS = ("arc", "walk", "ring")
 
 
 @dataclass
@@ -103,9 +103,42 @@ def walk_rig(rng: np.random.Generator, n_views: int, size: tuple[int, int]) -> R
     return Rig(cams, ahead, rng.uniform(1.0, 1.5), "walk")
 
 
+def ring_rig(rng: np.random.Generator, n_views: int, size: tuple[int, int]) -> Rig:
+    """Object-centred rings as in hand-held or turntable captures of one object:
+    one to three rings at elevations from 8 to 75 degrees (large changes
+    between rings), each an arc of 10-25 degree steps at its own distance,
+    and some rings taken upside down (camera rolled by 180 degrees, as in
+    the top ring of the Middlebury temple captures)."""
+    K = intrinsics(rng, size, (0.9, 1.4))
+    radius = rng.uniform(0.8, 1.2)
+    target = np.array([0.0, 0.0, rng.uniform(0.15, 0.4)])
+    n_rings = max(1, min(n_views // 3, int(rng.integers(1, 4))))
+    els = np.sort(rng.uniform(np.radians(8.0), np.radians(75.0), n_rings))
+    for k in range(1, n_rings):  # rings at least 15 degrees apart
+        els[k] = max(els[k], els[k - 1] + np.radians(15.0))
+    counts = [n_views // n_rings + (1 if k < n_views % n_rings else 0) for k in range(n_rings)]
+    az_centre = rng.uniform(0, 2 * np.pi)
+    cams = []
+    for el, count in zip(els, counts):
+        az_step = np.radians(rng.uniform(10.0, 25.0))
+        az0 = az_centre + rng.normal(0, np.radians(10.0))
+        dist = rng.uniform(2.6, 3.8) * radius
+        flipped = rng.random() < 0.35
+        for j in range(count):
+            az = az0 + (j - (count - 1) / 2) * az_step + rng.normal(0, 0.01)
+            e = el + rng.normal(0, 0.02)
+            center = target + dist * np.array([np.cos(e) * np.cos(az), np.cos(e) * np.sin(az), np.sin(e)])
+            aim = target + rng.normal(0, 0.04 * radius, 3)
+            roll = rng.normal(0, np.radians(3.0)) + (np.pi if flipped else 0.0)
+            cams.append(Camera(K, look_at(center, aim, roll), size=size))
+    return Rig(cams, np.array([0.0, 0.0, 0.0]), radius, "ring")
+
+
 def make_rig(kind: str, rng: np.random.Generator, n_views: int, size: tuple[int, int]) -> Rig:
     if kind == "arc":
         return arc_rig(rng, n_views, size)
     if kind == "walk":
         return walk_rig(rng, n_views, size)
+    if kind == "ring":
+        return ring_rig(rng, n_views, size)
     raise ValueError(f"unknown rig {kind!r} (choose from {', '.join(RIGS)})")

@@ -68,6 +68,7 @@ def render_scene(
     ss: int = 2,
     depth_margin: float = 0.03,
     max_sources: int = 10,
+    camera: str = "default",
 ) -> RenderedScene:
     """Render ``n_views`` views of scene ``seed``.
 
@@ -75,7 +76,8 @@ def render_scene(
     a :class:`Rig` shared by several scenes (the DTU layout). Each view's
     depth line spans its own visible depths widened by ``depth_margin``, in
     ``depth_num`` intervals. ``n_lights`` > 1 renders each view under that
-    many lighting/exposure conditions (DTU has 7).
+    many lighting/exposure conditions (DTU has 7). ``camera`` is how each
+    view is photographed (:data:`pvamvs.synthetic.render.CAMERAS`).
     """
     if mix not in MIXES:
         raise ValueError(f"unknown object mix {mix!r} (choose from {', '.join(MIXES)})")
@@ -96,7 +98,7 @@ def render_scene(
     depths, images = [], []
     for i, cam in enumerate(rig_obj.cameras):
         vrng = np.random.default_rng([seed, VIEW_STREAM, i])
-        looks = [random_look(vrng, heterogeneity, noise) for _ in range(n_lights)]
+        looks = [random_look(vrng, heterogeneity, noise, camera) for _ in range(n_lights)]
         depth, imgs = render_view(content, cam, (w, h), looks, vrng, ss)
         depths.append(depth)
         images.append(imgs)

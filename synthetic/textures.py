@@ -179,3 +179,43 @@ class Texture:
         mv = np.pad(mv, (0, pad)).reshape(rows, REMAP_ROW)
         out = cv2.remap(img, mu, mv, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         return out.reshape(-1, 3)[:m]
+
+
+MATERIALS = ("plaster", "paint", "plastic")
+
+
+def plain_texture(rng: np.random.Generator, material: str, size: int = TEXTURE_SIZE) -> tuple[np.ndarray, float, float]:
+    """A weakly textured surface: (texture, specular, shininess).
+
+    ``plaster`` is near-white with a faint grain and soft blotches, ``paint``
+    one colour of any value with a fainter grain, ``plastic`` a saturated
+    colour with a little gloss. Their texture contrast is a few percent, so
+    matching has to rely on shading, edges and the grain, as on real
+    plaster casts and painted walls.
+    """
+    if material == "plaster":
+        base = np.array([1.0, rng.uniform(0.96, 1.0), rng.uniform(0.9, 1.0)]) * rng.uniform(0.72, 0.95)
+        amp, spec, shin = rng.uniform(0.01, 0.05), rng.uniform(0.0, 0.03), rng.uniform(5.0, 15.0)
+    elif material == "paint":
+        hsv = np.array([[[rng.uniform(0, 180), rng.uniform(0.0, 0.6) * 255, rng.uniform(0.3, 0.92) * 255]]], np.uint8)
+        base = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0].astype(np.float64) / 255.0
+        amp, spec, shin = rng.uniform(0.005, 0.03), rng.uniform(0.0, 0.06), rng.uniform(5.0, 20.0)
+    elif material == "plastic":
+        hsv = np.array([[[rng.uniform(0, 180), rng.uniform(0.5, 0.95) * 255, rng.uniform(0.35, 0.9) * 255]]], np.uint8)
+        base = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0].astype(np.float64) / 255.0
+        amp, spec, shin = rng.uniform(0.005, 0.02), rng.uniform(0.05, 0.25), rng.uniform(15.0, 60.0)
+    else:
+        raise ValueError(f"unknown material {material!r} (choose from {', '.join(MATERIALS)})")
+    grain = fourier_noise(rng, size, rng.uniform(0.8, 1.6))
+    blotch = fourier_noise(rng, size, rng.uniform(2.5, 3.5))
+    shade = 1.0 + amp * grain + 0.5 * amp * blotch
+    tex = base[None, None, :] * shade[..., None]
+    return np.clip(tex, 0.0, 1.0).astype(np.float32), float(spec), float(shin)
+
+
+def dark_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndarray:
+    """A dark, low-contrast background (black cloth, a shaded studio)."""
+    tex = random_texture(rng, size=size)
+    mean = tex.mean(axis=(0, 1), keepdims=True)
+    tex = mean + (tex - mean) * rng.uniform(0.05, 0.4)
+    return np.clip(tex * rng.uniform(0.02, 0.2), 0.0, 1.0).astype(np.float32)

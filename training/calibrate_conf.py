@@ -2,7 +2,7 @@
 
     python training/calibrate_conf.py MODEL.onnx [--cases 100103:demo:arc,...] [--confs 0.9,0.7,...]
 
-For each tuning scene (seed:mix:rig; seeds kept apart from every scene that
+For each tuning scene (seed:mix:rig[:camera], camera default or real; seeds kept apart from every scene that
 README or default.json reports), the model infers every view once (3 levels,
 as pva-demo), then the maps are fused at each threshold and the cloud scored
 as pva-demo scores it. Prints one line per scene and threshold and the mean
@@ -34,7 +34,7 @@ TUNING = "100103:demo:arc,100104:demo:arc,100105:demo:arc,100113:holdout:walk,10
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("onnx")
-    p.add_argument("--cases", default=TUNING, help=f"seed:mix:rig, comma-separated (default {TUNING})")
+    p.add_argument("--cases", default=TUNING, help=f"seed:mix:rig[:camera], comma-separated (default {TUNING})")
     p.add_argument("--confs", default="0.9,0.8,0.7,0.6,0.5,0.4,0.3")
     p.add_argument("--slack", type=float, default=0.002)
     p.add_argument("--threads", type=int, default=0)
@@ -43,10 +43,10 @@ def main() -> int:
     confs = [float(c) for c in args.confs.split(",")]
     fscores = {c: [] for c in confs}
     for case in args.cases.split(","):
-        seed, mix, rig = case.split(":")
+        seed, mix, rig, *camera = case.split(":")
         with tempfile.TemporaryDirectory() as tmp:
             generate_scene(os.path.join(tmp, "scene"), int(seed), n_views=10, size=(320, 256), rig=rig, mix=mix,
-                           depth_num=model.info.depths[0], overwrite=True)
+                           depth_num=model.info.depths[0], overwrite=True, camera=camera[0] if camera else "default")
             scene = load_scene(os.path.join(tmp, "scene"))
             result = infer_scene(model, scene, os.path.join(tmp, "rec"), InferOptions(levels=3, overwrite=True),
                                  Progress(len(scene.reference_ids())))
@@ -54,7 +54,7 @@ def main() -> int:
                 rep = fuse_result(result, scene, os.path.join(tmp, "fused.ply"), FusionOptions(conf=c))
                 m = score(os.path.join(tmp, "scene"), result, rep.xyz)["cloud"] or {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
                 fscores[c].append(m["fscore"])
-                print(f"{seed} {mix} {rig} conf > {c:g}: {rep.points} points, P {m['precision']:.3f} R {m['recall']:.3f} F {m['fscore']:.3f}", flush=True)
+                print(f"{seed} {mix} {rig}{' ' + camera[0] if camera else ''} conf > {c:g}: {rep.points} points, P {m['precision']:.3f} R {m['recall']:.3f} F {m['fscore']:.3f}", flush=True)
     means = {c: float(np.mean(f)) for c, f in fscores.items()}
     for c in confs:
         print(f"conf > {c:g}: mean F {means[c]:.4f}")

@@ -1,0 +1,103 @@
+"""training/recover_from_onnx.py: weights read back from an exported model, and
+pva-train's --bn-eval that fine-tuning such weights needs."""
+from __future__ import annotations
+
+import importlib.util
+import os
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
+pytest.importorskip("onnxruntime")
+
+from pvamvs.export.onnx_export import export_onnx
+from pvamvs.models.config import ModelConfig
+from pvamvs.models.network import DepthNet
+from pvamvs.models.train import set_training
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("recover_from_onnx", os.path.join(ROOT, "training", "recover_from_onnx.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _random_model(seed: int) -> DepthNet:
+    torch.manual_seed(seed)
+    net = DepthNet(ModelConfig(arch="vamvsnet", views=3, depths=(16,), depth_sampling="inverse"))
+    with torch.no_grad():
+        for name, p in net.named_parameters():
+            p.copy_(torch.randn_like(p) * (0.3 if "conv" in name else 0.1) + (1.0 if name.endswith("gn.weight") else 0.0))
+        for m in net.modules():  # a gate BatchNorm with real statistics, folded away by the export
+            if isinstance(m, torch.nn.BatchNorm3d):
+                m.running_mean.fill_(0.3)
+                m.running_var.fill_(2.0)
+                m.weight.fill_(1.7)
+                m.bias.fill_(-0.2)
+    return net.eval()
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    path = str(tmp_path_factory.mktemp("rec") / "m.onnx")
+    net = _random_model(3)
+    export_onnx(net, path, 3, (16,), fusion_conf=0.6)
+    return net, path
+
+
+def test_recovered_weights_equal_the_exported_ones_and_reproduce_the_file(exported, tmp_path):
+    tool = _tool()
+    net, path = exported
+    rec, report = tool.recovered_model(path)
+    assert report["fusion_conf"] == pytest.approx(0.6) and report["repeat_spread"] == 0.0
+    orig, got = net.state_dict_for_checkpoint(), rec.state_dict_for_checkpoint()
+    gate = [k for k in orig if k.startswith("volumegate.")]
+    for k, v in orig.items():
+        if k not in gate:  # every parameter outside the gate comes back bit for bit
+            assert torch.equal(v, got[k]), k
+    # the gate is the same function in eval mode (BatchNorm folded into the convs)
+    s = torch.rand(1, 32, 4, 5, 6)
+    with torch.no_grad():
+        np.testing.assert_allclose(rec.volumegate(s).numpy(), net.volumegate(s).numpy(), rtol=1e-5, atol=1e-6)
+    again = str(tmp_path / "again.onnx")
+    export_onnx(rec, again, 3, (16,), fusion_conf=0.6)
+    worst = tool.compare_files(path, again, 3, 16)
+    assert worst["depth_max_rel"] < 1e-5 and worst["confidence_max_abs"] < 1e-4
+
+
+def test_command_line_writes_a_loadable_checkpoint_and_refuses_bad_input(exported, tmp_path, capsys):
+    from pvamvs.models.checkpoint import load_checkpoint
+
+    tool = _tool()
+    _, path = exported
+    out = str(tmp_path / "r.ckpt")
+    assert tool.main([path, "-o", out]) == 0
+    model, cfg, ckpt = load_checkpoint(out)
+    assert (cfg.arch, cfg.views, cfg.depths) == ("vamvsnet", 3, (16,)) and ckpt["fusion_conf"] == pytest.approx(0.6)
+    assert tool.main([path, "-o", out]) == 2  # not overwritten unasked
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"not a model")
+    assert tool.main([str(bad), "-o", str(tmp_path / "x.ckpt")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("recover_from_onnx.py: error: ") for line in err)
+    assert "bad.onnx" in err[1] and not (tmp_path / "x.ckpt").exists()
+
+
+def test_bn_eval_keeps_batchnorm_statistics_while_training():
+    net = _random_model(4)
+    set_training(net, bn_eval=True)
+    bns = [m for m in net.modules() if isinstance(m, torch.nn.BatchNorm3d)]
+    assert net.training and bns and not any(m.training for m in bns)
+    before = [m.running_mean.clone() for m in bns]
+    views = torch.rand(1, 3, 3, 64, 64)
+    rot = torch.eye(3).expand(1, 2, 3, 3).contiguous()
+    trans = torch.tensor([[[0.05, 0.0, 0.0], [-0.05, 0.0, 0.0]]])
+    out = net(views, rot, trans, torch.linspace(1.0, 2.0, 16)[None])
+    out["depth"].mean().backward()
+    assert all(torch.equal(a, m.running_mean) for a, m in zip(before, bns))
+    set_training(net, bn_eval=False)
+    assert all(m.training for m in bns)
