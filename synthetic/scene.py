@@ -31,8 +31,10 @@ class RenderedScene:
     depths: list[np.ndarray]  # [view] float32 [h,w], 0 = no surface
     pairs: dict[int, list[tuple[int, float]]]
     content: SceneContent = field(repr=False)
+    camera: str = "default"
 
     def params(self) -> dict:
+        extra = {} if self.camera == "default" else {"camera": self.camera}  # default scenes' scene.json stays as it was
         return {
             "seed": self.seed,
             "rig": self.rig,
@@ -41,7 +43,7 @@ class RenderedScene:
             "views": len(self.cameras),
             "lights": len(self.images[0]) if self.images else 0,
             "objects": self.content.n_objects,
-        }
+        } | extra
 
 
 def depth_range(depths: list[np.ndarray], margin: float) -> tuple[float, float]:
@@ -107,4 +109,4 @@ def render_scene(
         dmin, dmax = depth_range([d], depth_margin)
         cams.append(with_range(cam, dmin, dmax, depth_num))
     pairs = pair_lists(view_scores(rig_obj.cameras, depths), max_sources)
-    return RenderedScene(seed, rig_obj.kind, mix, (w, h), cams, images, depths, pairs, content)
+    return RenderedScene(seed, rig_obj.kind, mix, (w, h), cams, images, depths, pairs, content, camera)

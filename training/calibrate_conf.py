@@ -13,6 +13,7 @@ plateaus, and a higher threshold keeps the cloud cleaner.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -35,6 +36,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("onnx")
     p.add_argument("--cases", default=TUNING, help=f"seed:mix:rig[:camera], comma-separated (default {TUNING})")
+    p.add_argument("--scenes", help="comma list of scene folders already generated (e.g. by training/generate_real.sh), scored instead of --cases")
     p.add_argument("--confs", default="0.9,0.8,0.7,0.6,0.5,0.4,0.3")
     p.add_argument("--slack", type=float, default=0.002)
     p.add_argument("--threads", type=int, default=0)
@@ -42,17 +44,26 @@ def main() -> int:
     model = DepthModel(args.onnx, threads=args.threads)
     confs = [float(c) for c in args.confs.split(",")]
     fscores = {c: [] for c in confs}
-    for case in args.cases.split(","):
-        seed, mix, rig, *camera = case.split(":")
+    cases = args.scenes.split(",") if args.scenes else args.cases.split(",")
+    for case in cases:
         with tempfile.TemporaryDirectory() as tmp:
-            generate_scene(os.path.join(tmp, "scene"), int(seed), n_views=10, size=(320, 256), rig=rig, mix=mix,
-                           depth_num=model.info.depths[0], overwrite=True, camera=camera[0] if camera else "default")
-            scene = load_scene(os.path.join(tmp, "scene"))
+            if args.scenes:
+                folder = case
+                with open(os.path.join(folder, "scene.json")) as f:
+                    params = json.load(f)
+                seed, mix, rig = str(params["seed"]), params["mix"], params["rig"]
+                camera = [params["camera"]] if "camera" in params else []
+            else:
+                seed, mix, rig, *camera = case.split(":")
+                folder = os.path.join(tmp, "scene")
+                generate_scene(folder, int(seed), n_views=10, size=(320, 256), rig=rig, mix=mix,
+                               depth_num=model.info.depths[0], overwrite=True, camera=camera[0] if camera else "default")
+            scene = load_scene(folder)
             result = infer_scene(model, scene, os.path.join(tmp, "rec"), InferOptions(levels=3, overwrite=True),
                                  Progress(len(scene.reference_ids())))
             for c in confs:
                 rep = fuse_result(result, scene, os.path.join(tmp, "fused.ply"), FusionOptions(conf=c))
-                m = score(os.path.join(tmp, "scene"), result, rep.xyz)["cloud"] or {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
+                m = score(folder, result, rep.xyz)["cloud"] or {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
                 fscores[c].append(m["fscore"])
                 print(f"{seed} {mix} {rig}{' ' + camera[0] if camera else ''} conf > {c:g}: {rep.points} points, P {m['precision']:.3f} R {m['recall']:.3f} F {m['fscore']:.3f}", flush=True)
     means = {c: float(np.mean(f)) for c, f in fscores.items()}
