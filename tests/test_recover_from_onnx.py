@@ -49,17 +49,20 @@ def exported(tmp_path_factory):
     return net, path
 
 
-def test_recovered_weights_equal_the_exported_ones_and_reproduce_the_file(exported, tmp_path):
+def test_recovered_checkpoint_holds_the_exported_weights_and_reproduces_the_file(exported, tmp_path):
+    from pvamvs.models.checkpoint import load_checkpoint
+
     tool = _tool()
     net, path = exported
-    rec, report = tool.recovered_model(path)
-    assert report["fusion_conf"] == pytest.approx(0.6) and report["repeat_spread"] == 0.0
+    out = str(tmp_path / "r.ckpt")
+    assert tool.main([path, "-o", out]) == 0
+    rec, cfg, ckpt = load_checkpoint(out)
+    assert (cfg.arch, cfg.views, cfg.depths) == ("vamvsnet", 3, (16,)) and ckpt["fusion_conf"] == pytest.approx(0.6)
     orig, got = net.state_dict_for_checkpoint(), rec.state_dict_for_checkpoint()
-    gate = [k for k in orig if k.startswith("volumegate.")]
     for k, v in orig.items():
-        if k not in gate:  # every parameter outside the gate comes back bit for bit
+        if not k.startswith("volumegate."):  # every parameter outside the gate comes back bit for bit
             assert torch.equal(v, got[k]), k
-    # the gate is the same function in eval mode (BatchNorm folded into the convs)
+    # the gate is the same function in eval mode (its BatchNorm folded into the convs)
     s = torch.rand(1, 32, 4, 5, 6)
     with torch.no_grad():
         np.testing.assert_allclose(rec.volumegate(s).numpy(), net.volumegate(s).numpy(), rtol=1e-5, atol=1e-6)
@@ -67,24 +70,19 @@ def test_recovered_weights_equal_the_exported_ones_and_reproduce_the_file(export
     export_onnx(rec, again, 3, (16,), fusion_conf=0.6)
     worst = tool.compare_files(path, again, 3, 16)
     assert worst["depth_max_rel"] < 1e-5 and worst["confidence_max_abs"] < 1e-4
-
-
-def test_command_line_writes_a_loadable_checkpoint_and_refuses_bad_input(exported, tmp_path, capsys):
-    from pvamvs.models.checkpoint import load_checkpoint
-
-    tool = _tool()
-    _, path = exported
-    out = str(tmp_path / "r.ckpt")
-    assert tool.main([path, "-o", out]) == 0
-    model, cfg, ckpt = load_checkpoint(out)
-    assert (cfg.arch, cfg.views, cfg.depths) == ("vamvsnet", 3, (16,)) and ckpt["fusion_conf"] == pytest.approx(0.6)
     assert tool.main([path, "-o", out]) == 2  # not overwritten unasked
+
+
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
+    tool = _tool()
     bad = tmp_path / "bad.onnx"
     bad.write_bytes(b"not a model")
     assert tool.main([str(bad), "-o", str(tmp_path / "x.ckpt")]) == 2
+    assert tool.main([str(tmp_path / "missing.onnx"), "-o", str(tmp_path / "y.ckpt")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith("recover_from_onnx.py: error: ") for line in err)
-    assert "bad.onnx" in err[1] and not (tmp_path / "x.ckpt").exists()
+    assert "bad.onnx" in err[0] and "missing.onnx" in err[1]
+    assert not list(tmp_path.glob("*.ckpt"))
 
 
 def test_bn_eval_keeps_batchnorm_statistics_while_training():
