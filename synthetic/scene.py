@@ -31,8 +31,10 @@ class RenderedScene:
     depths: list[np.ndarray]  # [view] float32 [h,w], 0 = no surface
     pairs: dict[int, list[tuple[int, float]]]
     content: SceneContent = field(repr=False)
+    camera: str = "default"
 
     def params(self) -> dict:
+        extra = {} if self.camera == "default" else {"camera": self.camera}  # default scenes' scene.json stays as it was
         return {
             "seed": self.seed,
             "rig": self.rig,
@@ -41,7 +43,7 @@ class RenderedScene:
             "views": len(self.cameras),
             "lights": len(self.images[0]) if self.images else 0,
             "objects": self.content.n_objects,
-        }
+        } | extra
 
 
 def depth_range(depths: list[np.ndarray], margin: float) -> tuple[float, float]:
@@ -68,6 +70,7 @@ def render_scene(
     ss: int = 2,
     depth_margin: float = 0.03,
     max_sources: int = 10,
+    camera: str = "default",
 ) -> RenderedScene:
     """Render ``n_views`` views of scene ``seed``.
 
@@ -75,7 +78,8 @@ def render_scene(
     a :class:`Rig` shared by several scenes (the DTU layout). Each view's
     depth line spans its own visible depths widened by ``depth_margin``, in
     ``depth_num`` intervals. ``n_lights`` > 1 renders each view under that
-    many lighting/exposure conditions (DTU has 7).
+    many lighting/exposure conditions (DTU has 7). ``camera`` is how each
+    view is photographed (:data:`pvamvs.synthetic.render.CAMERAS`).
     """
     if mix not in MIXES:
         raise ValueError(f"unknown object mix {mix!r} (choose from {', '.join(MIXES)})")
@@ -96,7 +100,7 @@ def render_scene(
     depths, images = [], []
     for i, cam in enumerate(rig_obj.cameras):
         vrng = np.random.default_rng([seed, VIEW_STREAM, i])
-        looks = [random_look(vrng, heterogeneity, noise) for _ in range(n_lights)]
+        looks = [random_look(vrng, heterogeneity, noise, camera) for _ in range(n_lights)]
         depth, imgs = render_view(content, cam, (w, h), looks, vrng, ss)
         depths.append(depth)
         images.append(imgs)
@@ -105,4 +109,4 @@ def render_scene(
         dmin, dmax = depth_range([d], depth_margin)
         cams.append(with_range(cam, dmin, dmax, depth_num))
     pairs = pair_lists(view_scores(rig_obj.cameras, depths), max_sources)
-    return RenderedScene(seed, rig_obj.kind, mix, (w, h), cams, images, depths, pairs, content)
+    return RenderedScene(seed, rig_obj.kind, mix, (w, h), cams, images, depths, pairs, content, camera)
