@@ -67,10 +67,31 @@ def _gate_norms(net: DepthNet) -> list[nn.BatchNorm3d]:
     return [] if gate is None else [m for m in gate.modules() if isinstance(m, nn.BatchNorm3d)]
 
 
-def traced_initializers(net: DepthNet, views: int, depth: int, feature_cache: bool = True) -> list[tuple[str, np.ndarray]]:
+def all_initializers(graph: onnx.GraphProto) -> list[onnx.TensorProto]:
+    """A graph's constant tensors: its initializers, its Constant nodes' values
+    (weights that the exporter computed outside the trace enter that way), then
+    those of its nodes' subgraphs (Scan and Loop bodies keep their weights),
+    depth first in node order."""
+    out = list(graph.initializer)
+    for node in graph.node:
+        for a in node.attribute:
+            if node.op_type == "Constant" and a.name == "value":
+                t = onnx.TensorProto()
+                t.CopyFrom(a.t)
+                t.name = node.output[0]
+                out.append(t)
+    for node in graph.node:
+        for a in node.attribute:
+            if a.type == onnx.AttributeProto.GRAPH:
+                out += all_initializers(a.g)
+    return out
+
+
+def traced_initializers(net: DepthNet, views: int, depth: int, feature_cache: bool = True, loops: bool = True) -> list[tuple[str, np.ndarray]]:
     """The initializers of ``net`` traced as ``export_onnx`` traces it (planes
-    formulation; format 2 with ``feature_cache``), without its verification
-    (an id-valued model has no meaningful outputs)."""
+    formulation; format 2 with ``feature_cache``; ``loops``: kept as Scan/Loop,
+    as files are exported now, or unrolled, as earlier files were), without its
+    verification (an id-valued model has no meaningful outputs)."""
     from pvamvs.export.onnx_export import _Graph
 
     net = net.eval()
@@ -80,6 +101,7 @@ def traced_initializers(net: DepthNet, views: int, depth: int, feature_cache: bo
         "depth": {0: "B", 1: "H/4", 2: "W/4"}, "confidence": {0: "B", 1: "H/4", 2: "W/4"},
     }
     net.static_depth = depth
+    net.traced_loops = [] if loops else None
     try:
         with torch.no_grad(), export_formulation("planes"):
             args = tuple(torch.from_numpy(feeds[k]) for k in INPUTS)
@@ -89,16 +111,17 @@ def traced_initializers(net: DepthNet, views: int, depth: int, feature_cache: bo
                 given[1::2] = True
                 dynamic[CACHED_FEATURES] = {0: "B", 3: "H/4", 4: "W/4"}
                 model = _trace(_CachedGraph(net), args + (feats, given), list(INPUTS) + [CACHED_FEATURES, FEATURE_GIVEN],
-                               list(OUTPUTS) + ["features"], dynamic)
+                               list(OUTPUTS) + ["features"], dynamic, net.traced_loops)
                 model = with_input_defaults(with_torch_reshape(model), {
                     CACHED_FEATURES: np.zeros((1, views, feats.shape[2], 1, 1), np.float32),
                     FEATURE_GIVEN: np.zeros(views, bool),
                 })
             else:
-                model = _trace(_Graph(net), args, list(INPUTS), list(OUTPUTS), dynamic)
+                model = _trace(_Graph(net), args, list(INPUTS), list(OUTPUTS), dynamic, net.traced_loops)
     finally:
         net.static_depth = None
-    return [(i.name, numpy_helper.to_array(i)) for i in model.graph.initializer]
+        net.traced_loops = None
+    return [(i.name, numpy_helper.to_array(i)) for i in all_initializers(model.graph)]
 
 
 def _id_model(config: ModelConfig) -> tuple[DepthNet, dict[str, tuple[int, tuple[int, ...]]]]:
@@ -128,12 +151,12 @@ def _id_model(config: ModelConfig) -> tuple[DepthNet, dict[str, tuple[int, tuple
     return net, ranges
 
 
-def learn_map(config: ModelConfig, feature_cache: bool = True) -> list[tuple[str, tuple, np.ndarray, np.ndarray, np.ndarray]]:
+def learn_map(config: ModelConfig, feature_cache: bool = True, loops: bool = True) -> list[tuple[str, tuple, np.ndarray, np.ndarray, np.ndarray]]:
     """For each traced float initializer (name, shape, flat positions, parameter
     ids, scales): element ``pos`` of the initializer equals ``scale * theta[id - BASE]``."""
     net, _ = _id_model(config)
     out = []
-    for name, arr in traced_initializers(net, config.views, config.depths[0], feature_cache):
+    for name, arr in traced_initializers(net, config.views, config.depths[0], feature_cache, loops):
         if arr.dtype != np.float32:
             continue
         flat = arr.astype(np.float64).ravel()
@@ -152,12 +175,13 @@ def learn_map(config: ModelConfig, feature_cache: bool = True) -> list[tuple[str
 def recover_state(target: onnx.ModelProto, config: ModelConfig, feature_cache: bool = True) -> tuple[dict, dict]:
     """The state_dict (checkpoint keys) of ``target``'s weights, and a report
     (worst disagreement between repeated occurrences of one parameter)."""
-    floats = [(i.name, numpy_helper.to_array(i)) for i in target.graph.initializer if i.data_type == onnx.TensorProto.FLOAT]
+    floats = [(i.name, numpy_helper.to_array(i)) for i in all_initializers(target.graph) if i.data_type == onnx.TensorProto.FLOAT]
+    has_loops = any(n.op_type in ("Scan", "Loop") for n in target.graph.node)
     net, ranges = _id_model(config)
     total = sum(int(np.prod(shape)) for _, shape in ranges.values())
     theta = np.full(total, np.nan)
     spread = 0.0
-    mapping = learn_map(config, feature_cache)
+    mapping = learn_map(config, feature_cache, has_loops)
     for name, arr, pos, ids, scales in _pair(mapping, floats):
         arr = arr.astype(np.float64).ravel()
         vals = arr[pos] / scales
