@@ -214,8 +214,9 @@ def test_pva_infer_on_a_head_and_worker_pair(data, tmp_path, head_and_worker):
     for i in range(SCENES):
         assert outputs(out / f"s{i}") == outputs(data / "plain" / f"s{i}"), f"scene s{i} differs"
     assert "2 workers ran" in proc.stderr and "'CPU': 2.0" in proc.stderr
-    # Both actors loaded the optimised graph from the driver's cache, not the nodes' own.
-    assert proc.stderr.count("graph: cache)") == 2, proc.stderr
+    # Both actors used the driver's graph cache (loading from it, or filling it when
+    # they started before anything was in it), never the nodes' own.
+    assert proc.stderr.count("graph: cache)") + proc.stderr.count("graph: optimised, cached)") == 2, proc.stderr
     assert not os.path.exists(nodes_cache)
 
 
