@@ -56,6 +56,7 @@ def run(args) -> None:
     so = ort.SessionOptions()
     so.log_severity_level = 3
     so.intra_op_num_threads = args.threads
+    so.enable_mem_pattern = False  # as the runtime runs it (runtime/onnx_model.py)
     t, c = time.perf_counter(), cpu_seconds()
     sess = ort.InferenceSession(args.model, so, providers=["CPUExecutionProvider"])
     out = {"session_s": time.perf_counter() - t, "session_cpu_s": cpu_seconds() - c, "calls": []}
