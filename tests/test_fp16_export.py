@@ -19,7 +19,7 @@ from support import run_cmd  # noqa: E402
 
 from pvamvs.core.onnx_contract import INPUTS, OUTPUTS  # noqa: E402
 from pvamvs.export.fp16 import half_nodes, to_fp16  # noqa: E402
-from pvamvs.export.onnx_export import FP16_TOLERANCE, compare_outputs, example_inputs  # noqa: E402
+from pvamvs.export.onnx_export import FP16_TOLERANCE, compare_outputs, example_inputs, export_onnx  # noqa: E402
 from pvamvs.models import ModelConfig, build_model  # noqa: E402
 from pvamvs.models.checkpoint import save_checkpoint  # noqa: E402
 from pvamvs.runtime.onnx_model import DepthModel  # noqa: E402
@@ -92,9 +92,14 @@ def test_fp16_runs_on_the_cpu_provider_close_to_torch(exported):
     assert check.depth_median_rel > 1e-6  # it is a different graph, not the fp32 one
 
 
-def test_to_fp16_of_the_planes_graph_agrees_with_it(exported):
-    _, folder, _ = exported
-    src = onnx.load(str(folder / "va.onnx"))
+def test_to_fp16_of_the_planes_graph_agrees_with_it(exported, tmp_path):
+    net, folder, _ = exported
+    # the planes graph keeps its loops (Scan/Loop bodies), which the converter refuses ...
+    with pytest.raises(ValueError, match="subgraph"):
+        to_fp16(onnx.load(str(folder / "va.onnx")))
+    # ... and converts once they are unrolled, as pva-export --precision fp16 exports it
+    export_onnx(net, tmp_path / "unrolled.onnx", 3, (16,), loops=False)
+    src = onnx.load(str(tmp_path / "unrolled.onnx"))
     half = to_fp16(src)
     onnx.checker.check_model(half, full_check=True)
     feeds = example_inputs(3, 16, 64, 96, seed=4)
