@@ -54,11 +54,16 @@ class TorchDepthModel:
         self.info = ModelInfo(cfg.arch, views, tuple(depths), cfg.cost_sign, cfg.depth_sampling, 1, "")
         self.path = ckpt
         self.provider = "torch-eager"
+        self.on_gpu = False
+        self.io_binding = False
         self.caches_features = False
         self.sha256 = file_sha256(ckpt)
 
     def describe(self) -> str:
         return f"{self.path}: {self.info.arch} through torch eager"
+
+    def graph_record(self) -> dict:
+        return {"file": self.path, "formulation": "torch eager", "precision": "fp32", "why": "", "io_binding": False}
 
     @property
     def views(self) -> int:
