@@ -65,7 +65,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import fmt_table  # noqa: E402
+from common import fmt_table, kill_until_gone  # noqa: E402
 
 ENV = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
 
@@ -132,16 +132,7 @@ class Head:
             raise SystemExit(f"ray start --head failed:\n{out[-3000:]}")
 
     def stop(self) -> None:
-        for _ in range(5):
-            pids = session_members(self.proc.pid)
-            for pid in pids:
-                try:
-                    os.kill(pid, signal.SIGKILL)
-                except OSError:
-                    pass
-            if not pids:
-                break
-            time.sleep(1)
+        kill_until_gone(lambda: session_members(self.proc.pid), 5)
         shutil.rmtree(self.temp, ignore_errors=True)
 
 

@@ -25,6 +25,23 @@ CHECKPOINTS = {
 }
 
 
+def kill_until_gone(find_pids, tries: int) -> None:
+    """SIGKILL every process ``find_pids()`` lists, again until it lists none (a
+    cluster's processes may start others while they die), at most ``tries`` times."""
+    import signal
+
+    for _ in range(tries):
+        pids = find_pids()
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
+        if not pids:
+            return
+        time.sleep(1)
+
+
 def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 

@@ -13,6 +13,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,6 +31,9 @@ from pvamvs.pipeline.reconstruction import ReconstructOptions, reconstruct
 from pvamvs.runtime.bundled import bundled_model_path
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene_loader import load_scene
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench"))
+from common import kill_until_gone  # noqa: E402
 
 os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
 FLAGS = ["--levels", "2", "--conf", "0.2", "--min-views", "1", "--threads", "1"]
@@ -194,16 +198,7 @@ def head_and_worker():
         run_cmd("ray", "start", f"--address=127.0.0.1:{port}", *common, env=env, timeout=120)
         yield f"127.0.0.1:{port}", os.path.join(tmp, "nodes-cache")
     finally:
-        for _ in range(3):
-            pids = processes_of(tmp)
-            for pid in pids:
-                try:
-                    os.kill(pid, signal.SIGKILL)
-                except OSError:
-                    pass
-            if not pids:
-                break
-            time.sleep(1)
+        kill_until_gone(lambda: processes_of(tmp), 3)
         shutil.rmtree(tmp, ignore_errors=True)
 
 
