@@ -21,7 +21,7 @@ from typing import Callable
 import torch
 import torch.nn as nn
 
-from pvamvs.models.layers import ExportableGroupNorm, groups_for, sum_square
+from pvamvs.models.layers import ExportableGroupNorm, groups_for, sum_leading
 
 Warp = Callable[[int], torch.Tensor]
 
@@ -132,7 +132,7 @@ class GatedAggregation(nn.Module):
         gate = self.volumegate(flat)
         # [S*B, 1, Dk or 1, H, W] (the pixel gate spans all planes) -> [S, B, 1, ...] like s
         term = (gate.reshape(n_src, b, 1, *gate.shape[3 if one_plane else 2 :]) + 1) * s
-        return term.sum(0)
+        return sum_leading(term)
 
     @staticmethod
     def batched_gain(num_src: int) -> float:
@@ -169,8 +169,8 @@ class VarianceAggregation(nn.Module):
         (sum v)^2``, which times :meth:`batched_gain` (1/n^2) is the variance."""
         n = num_src + 1
         ref_volume = ref if warped.dim() == 5 else ref.unsqueeze(2)
-        vsum = warped.sum(0) + ref_volume
-        vsq = sum_square(warped, 0) + ref_volume * ref_volume
+        vsum = sum_leading(warped) + ref_volume
+        vsq = sum_leading(warped * warped) + ref_volume * ref_volume
         return vsq * float(n) - vsum * vsum
 
     @staticmethod

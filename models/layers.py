@@ -58,6 +58,14 @@ def sum_square(x: torch.Tensor, dim: int, keepdim: bool = False) -> torch.Tensor
     return _SumSquare.apply(x, dim, keepdim)
 
 
+def sum_leading(x: torch.Tensor) -> torch.Tensor:
+    """``x.sum(0)`` for a small leading axis (the sources), as a row of ones times
+    ``x`` [S, -1]: onnxruntime runs that MatMul 3-4x faster than ReduceSum over
+    a leading axis (a GEMV that reads ``x`` once)."""
+    n = int(x.shape[0])
+    return (x.new_ones(1, n) @ x.reshape(n, -1)).reshape(x.shape[1:])
+
+
 def groups_for(channels: int, group_channels: int = 8) -> int:
     """Number of GroupNorm groups used by the reference: one group per 8 channels."""
     return int(max(1, channels / group_channels))

@@ -73,6 +73,35 @@ def test_recovered_checkpoint_holds_the_exported_weights_and_reproduces_the_file
     assert tool.main([path, "-o", out]) == 2  # not overwritten unasked
 
 
+def test_a_file_without_the_newer_exporters_constants_is_still_read(tmp_path, monkeypatch):
+    """Files exported before the sum over sources became a MatMul with a row of
+    ones have no such constants; the weights still come back exactly."""
+    import pvamvs.models.aggregation as aggregation
+    from pvamvs.models.checkpoint import load_checkpoint
+
+    tool = _tool()
+    net = _random_model(5)
+    older = str(tmp_path / "older.onnx")
+    with monkeypatch.context() as m:
+        m.setattr(aggregation, "sum_leading", lambda x: x.sum(0))
+        export_onnx(net, older, 3, (16,))
+    import onnx
+
+    def matmuls(graph):
+        return sum(n.op_type == "MatMul" for n in graph.node) + sum(
+            matmuls(a.g) for n in graph.node for a in n.attribute if a.type == onnx.AttributeProto.GRAPH)
+
+    newer = str(tmp_path / "newer.onnx")
+    export_onnx(net, newer, 3, (16,))
+    assert matmuls(onnx.load(older).graph) < matmuls(onnx.load(newer).graph)  # really an older graph
+    out = str(tmp_path / "r.ckpt")
+    assert tool.main([older, "-o", out]) == 0
+    got = load_checkpoint(out)[0].state_dict_for_checkpoint()
+    for k, v in net.state_dict_for_checkpoint().items():
+        if not k.startswith("volumegate."):
+            assert torch.equal(v, got[k]), k
+
+
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
     tool = _tool()
     bad = tmp_path / "bad.onnx"

@@ -213,15 +213,24 @@ def _pair(mapping: list, floats: list[tuple[str, np.ndarray]]):
     """Each traced initializer with the file's: by name when the file has them
     all, else by position (the generated ``onnx::*`` names are numbered by the
     whole graph, so they differ between exporter versions while the list of
-    constants does not), provided the shapes agree one to one."""
+    constants does not), provided the shapes agree one to one. A traced
+    constant that holds no parameter (a row of ones that a newer exporter
+    multiplies by) may be missing from an older file: it is skipped."""
     by_name = dict(floats)
     if all(m[0] in by_name and by_name[m[0]].shape == m[1] for m in mapping):
         return [(m[0], by_name[m[0]], *m[2:]) for m in mapping]
-    shapes = [a.shape for _, a in floats]
-    if shapes != [m[1] for m in mapping]:
-        raise ValueError(f"its {len(floats)} float constants do not match this exporter's {len(mapping)} "
-                         "for the same config (exported by an incompatible version)")
-    return [(m[0], a, *m[2:]) for m, (_, a) in zip(mapping, floats)]
+    pairs, j = [], 0
+    for m in mapping:
+        if j < len(floats) and floats[j][1].shape == m[1]:
+            pairs.append((m[0], floats[j][1], *m[2:]))
+            j += 1
+        elif len(m[2]):  # a constant that holds parameters must be in the file
+            break
+    else:
+        if j == len(floats):
+            return pairs
+    raise ValueError(f"its {len(floats)} float constants do not match this exporter's {len(mapping)} "
+                     "for the same config (exported by an incompatible version)")
 
 
 def recovered_model(path: str) -> tuple[DepthNet, dict]:
