@@ -20,7 +20,7 @@ from pvamvs.cli.scene_args import add_scene_flags, load_scene_from_args
 from pvamvs.core.atomic import atomic_path, write_bytes_atomic
 from pvamvs.core.cli_support import add_debug_flag, available_cpus, run_cli
 from pvamvs.core.errors import InputError
-from pvamvs.core.images import image_size, load_image
+from pvamvs.core.images import image_size, read_pixels
 from pvamvs.core.mvsnet_files import read_pair_file
 from pvamvs.core.onnx_contract import check_fusion_conf
 from pvamvs.core.options import add_option_flags, options_from_args
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         conf=conf, geo_all_pixels=bool(args.save_masks), keep_masks=bool(args.save_masks), workers=args.threads or available_cpus(),
     )
     points, colors, stats = fuse_depth_maps(
-        cameras, depths, confs, lambda v: load_image(scene.views[v].image_path), scene.pairs, opt
+        cameras, depths, confs, lambda v: read_pixels(scene.views[v].image_path), scene.pairs, opt
     )
     for s in stats:
         geo = "-" if s.geo is None else f"{s.geo:.4f}"

@@ -100,8 +100,9 @@ def _jpeg_size(f, head: bytes) -> tuple[int, int] | None:
         f.seek(length - 2, os.SEEK_CUR)
 
 
-def load_image(path: str | os.PathLike) -> np.ndarray:
-    """[H,W,3] float32 RGB in [0,1] (uint8 / 255, uint16 / 65535)."""
+def read_pixels(path: str | os.PathLike) -> np.ndarray:
+    """[H,W,3] RGB as stored: uint8, uint16 or float32 (no conversion to [0,1];
+    a colour lookup needs only a few of the pixels)."""
     path = os.fspath(path)
     try:
         data = np.fromfile(path, dtype=np.uint8) if os.path.isfile(path) else None
@@ -116,20 +117,25 @@ def load_image(path: str | os.PathLike) -> np.ndarray:
     if img is None:
         raise InputError(path, "cannot decode image (corrupt, truncated or unsupported format)")
     check_image_size(path, img.shape[1], img.shape[0], decoded=True)
-    if img.dtype == np.uint8:
-        scale = 255.0
-    elif img.dtype == np.uint16:
-        scale = 65535.0
-    elif img.dtype == np.float32:
-        scale = 1.0
-    else:
+    if img.dtype not in (np.uint8, np.uint16, np.float32):
         raise InputError(path, f"unsupported pixel type {img.dtype}")
     if img.ndim == 2:
-        img = cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
-    elif img.shape[2] == 4:
-        img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
-    elif img.shape[2] == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    else:
-        raise InputError(path, f"unsupported channel count {img.shape[2]}")
-    return (img.astype(np.float32) / np.float32(scale)).clip(0.0, 1.0) if scale != 1.0 else img.astype(np.float32)
+        return cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
+    if img.shape[2] == 4:
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
+    if img.shape[2] == 3:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    raise InputError(path, f"unsupported channel count {img.shape[2]}")
+
+
+def to_unit_range(img: np.ndarray) -> np.ndarray:
+    """:func:`read_pixels`' array as float32 in [0,1] (uint8 / 255, uint16 / 65535)."""
+    if img.dtype == np.float32:
+        return img
+    scale = np.float32(255.0 if img.dtype == np.uint8 else 65535.0)
+    return (img.astype(np.float32) / scale).clip(0.0, 1.0)
+
+
+def load_image(path: str | os.PathLike) -> np.ndarray:
+    """[H,W,3] float32 RGB in [0,1] (uint8 / 255, uint16 / 65535)."""
+    return to_unit_range(read_pixels(path))
