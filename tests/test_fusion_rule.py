@@ -191,6 +191,23 @@ def test_colours_come_from_the_true_image_location():
     assert np.array_equal(sample_colors(img.astype(np.float32) / 255, x[0], x[1], (h, w)), rgb)
 
 
+def test_colours_are_the_same_from_stored_and_unit_range_pixels():
+    """pva-fuse hands over photos as stored (uint8, uint16); the colours equal those
+    of the float image in [0, 1], at whole pixels and between them."""
+    from pvamvs.core.images import to_unit_range
+
+    rng = np.random.default_rng(3)
+    img8 = rng.integers(0, 256, (30, 40, 3), dtype=np.uint8)
+    img16 = rng.integers(0, 65536, (30, 40, 3), dtype=np.uint16)
+    for img in (img8, img16):
+        for shape in ((10, 10), (7, 9)):  # 1/3 and 1/4 of the image (whole pixels); 30/7 x 40/9 (between them)
+            ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]]
+            want = sample_colors(to_unit_range(img), xs.ravel(), ys.ravel(), shape)
+            assert np.array_equal(sample_colors(img, xs.ravel(), ys.ravel(), shape), want)
+    ys, xs = np.mgrid[0:10, 0:10]
+    assert np.array_equal(sample_colors(img8, xs.ravel(), ys.ravel(), (10, 10)), img8[3 * ys.ravel(), 4 * xs.ravel()])
+
+
 def test_colours_in_the_cloud(noisy):
     scene, depths, confs = noisy
     images = {v: np.full((240, 320, 3), v * 20, np.uint8) for v in depths}
