@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_scene_flags(p)
     p.add_argument("--onnx", help="model exported by pva-export (default: the bundled model)")
     p.add_argument("-o", "--output", help="output folder (default: ./<scene name>-pva)")
-    add_option_flags(p, InferOptions, ["levels", "depth_sampling", "interval_scale", "max_size"])
+    add_option_flags(p, InferOptions, ["levels", "depth_sampling", "interval_scale", "max_size", "orient"])
     p.add_argument("--no-preview", action="store_true", help="do not write OUT/preview/*.png")
     p.add_argument("--no-report", action="store_true", help="do not write OUT/report.html (the run's page: cloud in 3D, maps, summary)")
     p.add_argument("--provider", default="auto", choices=["auto", *PROVIDERS],
@@ -88,6 +88,9 @@ def run(args: argparse.Namespace) -> int:
         f"{len(result.resumed)} resumed from an earlier run, {len(result.skipped)} skipped; "
         f"wrote {out}/depth_est, confidence, cams, preview, summary.json"
     )
+    turned = sum(1 for v in result.views if v.turns)
+    if turned:
+        say(f"{turned} of {len(result.views)} views turned upright for the network (--orient none: as they are); maps in their own orientation")
     if fused is not None:
         mmp = f", MMP replaced {fused.mmp_replaced} pixels" if fused.mmp_replaced is not None else ""
         dropped = f", dropped {fused.nonfinite_dropped} non-finite depths" if fused.nonfinite_dropped else ""

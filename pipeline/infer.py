@@ -29,6 +29,7 @@ from pvamvs.core.errors import InputError
 from pvamvs.core.hypotheses import depth_hypotheses
 from pvamvs.core.images import image_size
 from pvamvs.core.mvsnet_files import read_cam_file, write_cam, write_pair_file
+from pvamvs.core.onnx_contract import FEATURE_STRIDE
 from pvamvs.core.pfm import read_pfm, write_pfm
 from pvamvs.core.progress import Progress
 from pvamvs.pipeline.options import InferOptions
@@ -43,7 +44,8 @@ from pvamvs.pipeline.resume import (
     view_key,
 )
 from pvamvs.runtime.memory import RunShape, available_bytes, current_rss_bytes, gib, run_bytes
-from pvamvs.runtime.onnx_model import DepthModel
+from pvamvs.runtime.onnx_model import DepthModel, DepthResult
+from pvamvs.runtime.orientation import quarter_turns, scene_up, turn_view, unturn_map
 from pvamvs.runtime.pyramid import base_image, capped_size, level_image, level_size, resize_to
 from pvamvs.runtime.scene import Scene
 
@@ -56,6 +58,7 @@ class ViewRecord:
     seconds: float
     depth_range: tuple[float, float]
     note: str = ""
+    turns: int = 0  # quarter turns counter-clockwise before the network (runtime.orientation)
 
 
 @dataclass
@@ -187,17 +190,36 @@ class ImageCache:
 
 
 def infer_view(
-    model: DepthModel, cache: ImageCache, ids: list[int], level: int, sampling: str, interval_scale: float
+    model: DepthModel, cache: ImageCache, ids: list[int], level: int, sampling: str, interval_scale: float,
+    turns: list[int] | None = None,
 ):
-    """One reference (``ids[0]``) at one level -> (DepthResult, hypotheses)."""
+    """One reference (``ids[0]``) at one level -> (DepthResult, hypotheses).
+    ``turns``: each view's quarter turns before the network (:mod:`runtime.orientation`);
+    the result is in the reference's own orientation."""
     pairs = [cache.get(v, level) for v in ids]
     imgs, cams = [p[0] for p in pairs], [p[1] for p in pairs]
+    if turns and any(turns):
+        for j, k in enumerate(turns):
+            imgs[j], cams[j] = turn_view(imgs[j], cams[j], k, FEATURE_STRIDE)
     h, w = imgs[0].shape[:2]
     for j in range(1, len(imgs)):
         if imgs[j].shape[:2] != (h, w):  # views of different sizes: bring sources to the reference's
             imgs[j], cams[j] = resize_to(imgs[j], cams[j], w, h)
     hyp = depth_hypotheses(cams[0], model.info.depth_at(level), sampling, interval_scale)
-    return model.infer(imgs, cams, hyp), hyp
+    res = model.infer(imgs, cams, hyp)
+    if turns and turns[0]:
+        # the maps on the reference's own grid (exact, see runtime.orientation): its camera at map size
+        res = DepthResult(unturn_map(res.depth, turns[0]), unturn_map(res.confidence, turns[0]), pairs[0][1].scaled(1.0 / FEATURE_STRIDE))
+    return res, hyp
+
+
+def view_turns(plan: "ScenePlan", ids: list[int]) -> list[int]:
+    """The quarter turns of one network call's views: each view's own, with the
+    reference's parity (views of one call share one shape)."""
+    if not plan.up_turns:
+        return [0] * len(ids)
+    ref = plan.up_turns.get(ids[0], 0)
+    return [ref] + [k if k % 2 == ref % 2 else plan.parity_turns[v] for v, k in ((v, plan.up_turns.get(v, 0)) for v in ids[1:])]
 
 
 def run_shape(model: DepthModel, scene: Scene, levels: int, max_size: int | None) -> RunShape | None:
@@ -261,6 +283,10 @@ class ScenePlan:
     done: set[int]
     sampling: str
     warnings: list[str]
+    # quarter turns per view (runtime.orientation): to bring the scene's up upright,
+    # and the nearest of the other parity; empty when no view is turned
+    up_turns: dict[int, int] = field(default_factory=dict)
+    parity_turns: dict[int, int] = field(default_factory=dict)
 
     def todo(self) -> list[int]:
         """References still to run, in scene order."""
@@ -284,11 +310,19 @@ def plan_scene(model: DepthModel, scene: Scene, out_dir: str, options: InferOpti
         "levels": options.levels, "sampling": sampling, "interval_scale": options.interval_scale,
         "max_size": options.max_size, "previews": options.previews, "format": model.info.format,
     }
+    up = scene_up([v.camera for v in scene.views.values()]) if options.orient == "auto" else None
+    up_turns = {v: quarter_turns(view.camera, up) for v, view in scene.views.items()}
+    parity_turns: dict[int, int] = {}
+    if any(up_turns.values()):
+        parity_turns = {v: quarter_turns(view.camera, up, 1 - up_turns[v] % 2) for v, view in scene.views.items()}
+        settings["turns"] = sorted(up_turns.items())
+    else:
+        up_turns = {}
     model_sha = model.sha256
     keys = {ref: view_key(model_sha, settings, scene, [ref] + plan[ref][0]) for ref in refs if plan[ref][0]}
     done = prepare_output(out_dir, keys, options)
     write_pair_file(os.path.join(out_dir, "pair.txt"), scored_pairs(scene))
-    return ScenePlan(out_dir, refs, plan, keys, done, sampling, warnings)
+    return ScenePlan(out_dir, refs, plan, keys, done, sampling, warnings, up_turns, parity_turns)
 
 
 def run_view(
@@ -300,9 +334,10 @@ def run_view(
     out_dir = plan.out_dir
     sources, note = plan.sources[ref]
     maps = {}
+    turns = view_turns(plan, [ref] + sources)
     t0 = time.perf_counter()
     for k in range(options.levels):
-        res, hyp = infer_view(model, cache, [ref] + sources, k, plan.sampling, options.interval_scale)
+        res, hyp = infer_view(model, cache, [ref] + sources, k, plan.sampling, options.interval_scale, turns)
         maps[k] = (res.depth, res.confidence, res.camera)
         for folder in map_folders(out_dir, k, options.levels):
             write_pfm(os.path.join(folder, "depth_est", f"{ref:08d}.pfm"), res.depth)
@@ -316,7 +351,7 @@ def run_view(
         panel = preview_panel(cache.get(ref)[0], depth0, conf0, rng)
         write_preview(os.path.join(out_dir, "preview", f"{ref:08d}.png"), panel)
     mark_complete(out_dir, ref, plan.keys[ref], outputs_of(out_dir, ref, options))
-    return ViewRecord(ref, name or f"{ref:08d}", sources, dt, rng, note), maps
+    return ViewRecord(ref, name or f"{ref:08d}", sources, dt, rng, note, turns[0]), maps
 
 
 def infer_scene(

@@ -27,6 +27,8 @@ class InferOptions:
     depth_sampling: str | None = option(None, "hypothesis sampling (default: the model's)", choices=("linear", "inverse"))
     interval_scale: float = option(1.0, "MVSNet interval scale: interval = file interval * S", POSITIVE)
     max_size: int | None = option(None, "cap the longest image side (pixels) before the network", Rule(int, 32))
+    orient: str = option("auto", "turn views in quarter turns so that the scene's up (from the cameras) is up in the image "
+                         "before the network, maps turned back exactly (auto), or run them as they are (none)", choices=("auto", "none"))
     overwrite: bool = option(False, "replace outputs that already exist")
     previews: bool = option(True, "write OUT/preview/*.png", cli=False)
 
