@@ -7,7 +7,6 @@ import json
 import cv2
 import numpy as np
 import pytest
-from scene_factory import write_scene
 from support import run_cmd
 
 from pvamvs.core.camera import Camera
