@@ -71,7 +71,7 @@ def test_torch_free_golden_scene(torch_free_env, tmp_path):
         pytest.skip(f"needs {ckpt} and {scene} (shared data, absent on a fresh clone)")
     run_cmd("pva-export", str(ckpt), "-o", str(tmp_path / "va.onnx"), "--views", "5", "--depths", "48")
     run_cmd(str(bindir / "pva-infer"), "--onnx", str(tmp_path / "va.onnx"), str(scene), "-o", str(tmp_path / "out"),
-            "--levels", "1", "--depth-sampling", "linear", "--interval-scale", "1", "--no-fusion")
+            "--levels", "1", "--depth-sampling", "linear", "--interval-scale", "1", "--no-fusion", "--orient", "none")
     d = read_pfm(tmp_path / "out" / "depth_est" / "00000000.pfm")
     g = read_pfm(scene / "golden" / "depth_est" / "00000000.pfm")
     rel = np.abs(d - g) / g
