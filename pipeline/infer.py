@@ -45,7 +45,7 @@ from pvamvs.pipeline.resume import (
 )
 from pvamvs.runtime.memory import RunShape, available_bytes, current_rss_bytes, gib, run_bytes
 from pvamvs.runtime.onnx_model import DepthModel, DepthResult
-from pvamvs.runtime.orientation import quarter_turns, scene_up, turn_view, unturn_map
+from pvamvs.runtime.orientation import group_turns, quarter_turns, scene_up, turn_view, unturn_map
 from pvamvs.runtime.pyramid import base_image, capped_size, level_image, level_size, resize_to
 from pvamvs.runtime.scene import Scene
 
@@ -213,15 +213,6 @@ def infer_view(
     return res, hyp
 
 
-def view_turns(plan: "ScenePlan", ids: list[int]) -> list[int]:
-    """The quarter turns of one network call's views: each view's own, with the
-    reference's parity (views of one call share one shape)."""
-    if not plan.up_turns:
-        return [0] * len(ids)
-    ref = plan.up_turns.get(ids[0], 0)
-    return [ref] + [k if k % 2 == ref % 2 else plan.parity_turns[v] for v, k in ((v, plan.up_turns.get(v, 0)) for v in ids[1:])]
-
-
 def run_shape(model: DepthModel, scene: Scene, levels: int, max_size: int | None) -> RunShape | None:
     """What the run's memory depends on (:mod:`runtime.memory`), from the image
     headers; None for a scene with nothing to run."""
@@ -283,10 +274,8 @@ class ScenePlan:
     done: set[int]
     sampling: str
     warnings: list[str]
-    # quarter turns per view (runtime.orientation): to bring the scene's up upright,
-    # and the nearest of the other parity; empty when no view is turned
-    up_turns: dict[int, int] = field(default_factory=dict)
-    parity_turns: dict[int, int] = field(default_factory=dict)
+    # the scene's up (runtime.orientation) when some view is to be turned to show it upright, else None
+    up: np.ndarray | None = None
 
     def todo(self) -> list[int]:
         """References still to run, in scene order."""
@@ -311,18 +300,16 @@ def plan_scene(model: DepthModel, scene: Scene, out_dir: str, options: InferOpti
         "max_size": options.max_size, "previews": options.previews, "format": model.info.format,
     }
     up = scene_up([v.camera for v in scene.views.values()]) if options.orient == "auto" else None
-    up_turns = {v: quarter_turns(view.camera, up) for v, view in scene.views.items()}
-    parity_turns: dict[int, int] = {}
-    if any(up_turns.values()):
-        parity_turns = {v: quarter_turns(view.camera, up, 1 - up_turns[v] % 2) for v, view in scene.views.items()}
-        settings["turns"] = sorted(up_turns.items())
+    turns = {v: quarter_turns(view.camera, up) for v, view in scene.views.items()}
+    if any(turns.values()):
+        settings["turns"] = sorted(turns.items())
     else:
-        up_turns = {}
+        up = None
     model_sha = model.sha256
     keys = {ref: view_key(model_sha, settings, scene, [ref] + plan[ref][0]) for ref in refs if plan[ref][0]}
     done = prepare_output(out_dir, keys, options)
     write_pair_file(os.path.join(out_dir, "pair.txt"), scored_pairs(scene))
-    return ScenePlan(out_dir, refs, plan, keys, done, sampling, warnings, up_turns, parity_turns)
+    return ScenePlan(out_dir, refs, plan, keys, done, sampling, warnings, up)
 
 
 def run_view(
@@ -334,7 +321,7 @@ def run_view(
     out_dir = plan.out_dir
     sources, note = plan.sources[ref]
     maps = {}
-    turns = view_turns(plan, [ref] + sources)
+    turns = group_turns([cache.scene.views[v].camera for v in [ref] + sources], plan.up)
     t0 = time.perf_counter()
     for k in range(options.levels):
         res, hyp = infer_view(model, cache, [ref] + sources, k, plan.sampling, options.interval_scale, turns)

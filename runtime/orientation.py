@@ -19,6 +19,7 @@ view's map pixels, and ``np.rot90(map, -k)`` is exact.
 
     scene_up(cameras) -> unit world vector or None
     quarter_turns(camera, up, parity=None) -> k in 0..3
+    group_turns(cameras, up) -> one network call's turns, reference first
     turn_view(image, camera, k, stride) -> (image, camera)
     unturn_map(a, k) -> a in the original orientation
 """
@@ -99,6 +100,14 @@ def quarter_turns(camera: Camera, up: np.ndarray | None, parity: int | None = No
             best, cost = k, -y
         x, y = y, -x
     return best
+
+
+def group_turns(cameras: Sequence[Camera], up: np.ndarray | None) -> list[int]:
+    """The quarter turns of one network call's views (the reference first): each
+    view's own, or, for a view of the other parity, its nearest of the reference's
+    (the views of one call share one shape)."""
+    ref = quarter_turns(cameras[0], up)
+    return [ref] + [quarter_turns(c, up, ref % 2) for c in cameras[1:]]
 
 
 def turn_view(image: np.ndarray, camera: Camera, k: int, stride: int) -> tuple[np.ndarray, Camera]:
