@@ -38,8 +38,10 @@ from pvamvs.pipeline.resume import (
     MARKER,
     check_output_folder,
     is_complete,
+    is_started,
     locked_output,
     mark_complete,
+    mark_started,
     remove_partials,
     view_key,
 )
@@ -128,7 +130,10 @@ def prepare_output(out_dir: str, keys: dict[int, str], options: InferOptions) ->
     remove_partials(out_dir)
     done = set() if options.overwrite else {r for r, key in keys.items() if is_complete(out_dir, r, key)}
     if not options.overwrite:
-        clash = [p for r in keys if r not in done for p in outputs_of(out_dir, r, options) if os.path.exists(p)]
+        clash = [
+            p for r, key in keys.items() if not is_started(out_dir, r, key)
+            for p in outputs_of(out_dir, r, options) if os.path.exists(p)
+        ]
         if clash:
             raise InputError(
                 clash[0],
@@ -323,6 +328,7 @@ def run_view(
     maps = {}
     turns = group_turns([cache.scene.views[v].camera for v in [ref] + sources], plan.up)
     t0 = time.perf_counter()
+    mark_started(out_dir, ref, plan.keys[ref])
     for k in range(options.levels):
         res, hyp = infer_view(model, cache, [ref] + sources, k, plan.sampling, options.interval_scale, turns)
         maps[k] = (res.depth, res.confidence, res.camera)

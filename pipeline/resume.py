@@ -5,7 +5,10 @@ records a key of everything that determines them (model file hash, options,
 source list, cameras and image files) and the files with their sizes. A rerun
 with the same key skips the view; outputs without a matching record belong to
 someone else (another model or other parameters, or the user) and are only
-replaced with ``--overwrite``.
+replaced with ``--overwrite``. Before its first file a view gets
+``OUT/.pva/started/%08d.json`` with the key alone (removed once the view is
+complete), so a rerun with the same key may replace what a killed run (driver
+or cluster worker) left half done.
 
 One run at a time: a run holds an advisory lock (``flock``) on ``OUT/.pva/lock``
 from before it touches the folder until its summary is written; the file holds
@@ -61,26 +64,45 @@ def view_key(model_sha: str, settings: dict, scene: Scene, ids: list[int]) -> st
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def record_path(out_dir: str, ref: int) -> str:
-    return os.path.join(out_dir, MARKER, "views", f"{ref:08d}.json")
+def record_path(out_dir: str, ref: int, stage: str = "views") -> str:
+    return os.path.join(out_dir, MARKER, stage, f"{ref:08d}.json")
+
+
+def _read_record(out_dir: str, ref: int, stage: str = "views") -> dict:
+    try:
+        with open(record_path(out_dir, ref, stage)) as f:
+            rec = json.load(f)
+    except (OSError, ValueError):
+        return {}
+    return rec if isinstance(rec, dict) else {}
 
 
 def is_complete(out_dir: str, ref: int, key: str) -> bool:
-    try:
-        with open(record_path(out_dir, ref)) as f:
-            rec = json.load(f)
-    except (OSError, ValueError):
-        return False
+    rec = _read_record(out_dir, ref)
     if rec.get("key") != key:
         return False
     files = rec.get("files", {})
     return bool(files) and all(os.path.isfile(p) and os.path.getsize(p) == n for p, n in files.items())
 
 
+def is_started(out_dir: str, ref: int, key: str) -> bool:
+    """Whether a run with this key began (or finished) the view: its files,
+    whole or not, are that run's and a rerun may replace them."""
+    return key in (_read_record(out_dir, ref, "started").get("key"), _read_record(out_dir, ref).get("key"))
+
+
+def mark_started(out_dir: str, ref: int, key: str) -> None:
+    path = record_path(out_dir, ref, "started")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    write_bytes_atomic(path, json.dumps({"key": key}).encode())
+
+
 def mark_complete(out_dir: str, ref: int, key: str, files: list[str]) -> None:
     os.makedirs(os.path.dirname(record_path(out_dir, ref)), exist_ok=True)
     rec = {"key": key, "files": {p: os.path.getsize(p) for p in files}}
     write_bytes_atomic(record_path(out_dir, ref), json.dumps(rec, indent=1).encode())
+    with contextlib.suppress(FileNotFoundError):
+        os.remove(record_path(out_dir, ref, "started"))
 
 
 def is_pva_output(out_dir: str) -> bool:

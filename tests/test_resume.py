@@ -1,5 +1,6 @@
 """Kill pva-infer mid-run (SIGINT, SIGKILL), run it again: it resumes and ends
 with the same outputs as an uninterrupted run."""
+import json
 import os
 import signal
 import subprocess
@@ -71,3 +72,38 @@ def test_interrupted_run_resumes_to_the_same_result(setup, tmp_path, sig):
     assert (out / "fused.ply").read_bytes() == (ref / "fused.ply").read_bytes()
     leftovers = [p for p in out.rglob(".*.part*")]
     assert not leftovers
+
+
+def _half_done(ref, out, view, started):
+    """``out``: ``ref``'s outputs as a run killed while writing ``view`` leaves
+    them (some of its files, no completion record), with or without the marker
+    that run wrote before the view's first file."""
+    import shutil
+
+    shutil.copytree(ref, out)
+    record = out / ".pva" / "views" / f"{view:08d}.json"
+    key = json.loads(record.read_text())["key"]
+    record.unlink()
+    (out / "confidence" / f"{view:08d}.pfm").unlink()
+    if started:
+        (out / ".pva" / "started").mkdir(exist_ok=True)
+        (out / ".pva" / "started" / f"{view:08d}.json").write_text(json.dumps({"key": key}))
+
+
+def test_a_view_a_killed_run_left_half_written_is_redone(setup, tmp_path):
+    model, scene, ref = setup
+    out = tmp_path / "out"
+    _half_done(ref, out, 3, started=True)
+    again = run_cmd(*cmd(model, scene, out))
+    assert "7 resumed" in again.stderr
+    assert outputs(out) == outputs(ref)
+    assert not (out / ".pva" / "started" / "00000003.json").exists()
+
+
+def test_files_no_run_of_these_settings_started_are_refused(setup, tmp_path):
+    model, scene, ref = setup
+    out = tmp_path / "out"
+    _half_done(ref, out, 3, started=False)
+    proc = run_cmd(*cmd(model, scene, out), check=False)
+    assert proc.returncode == 2 and "depth_est/00000003.pfm: output exists" in proc.stderr
+    assert "Traceback" not in proc.stderr
