@@ -34,6 +34,7 @@ from pvamvs.core.camera import Camera
 
 # Rows of a camera's rotation after one counter-clockwise turn: new x = old y, new y = -old x.
 _Q = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+_TEN_DEGREES = float(np.sin(np.radians(10)))  # a clear tilt of the views against up
 
 
 def _family_axis(rows: np.ndarray) -> tuple[np.ndarray, float]:
@@ -54,7 +55,11 @@ def scene_up(cameras: Sequence[Camera]) -> np.ndarray | None:
     centres spread less is up (cameras circle or walk beside what they photograph),
     the image y axis unless that spread is at most half the other's. Sign: as most
     images show it when their y axes agree on it, else the side the cameras look
-    away from (they look down on what they photograph)."""
+    away from (they look down on what they photograph).
+
+    When neither family agrees (a ring looking down by more than about 40 degrees,
+    views rolled every way), the normal of the plane the camera centres lie in is
+    up if they spread over it, on the side the cameras look away from."""
     if len(cameras) < 2:
         return None
     R = np.stack([np.asarray(c.R, np.float64) for c in cameras])
@@ -63,7 +68,7 @@ def scene_up(cameras: Sequence[Camera]) -> np.ndarray | None:
     found = [_family_axis(R[:, row]) for row in (1, 0)]  # image y axes, image x axes
     agreed = [(axis, row) for (axis, strength), row in zip(found, (1, 0)) if strength >= 0.6]
     if not agreed:
-        return None
+        return _ring_up(R, _plane_normal(centres))
     axis, row = agreed[0]
     if len(agreed) == 2:
         spread_y, spread_x = (float(np.mean((centres @ a) ** 2)) for a, _ in agreed)
@@ -77,6 +82,28 @@ def scene_up(cameras: Sequence[Camera]) -> np.ndarray | None:
     if abs(looking) < 0.02:
         return None
     return axis if looking < 0 else -axis
+
+
+def _plane_normal(centres: np.ndarray) -> np.ndarray | None:
+    """The normal of the plane the camera centres (about their mean) spread over,
+    or None when they lie along a line, fill a volume or are fewer than three."""
+    if len(centres) < 3:
+        return None
+    spread, axes = np.linalg.eigh(centres.T @ centres / len(centres))
+    if spread[2] <= 0 or spread[1] < 0.1 * spread[2] or spread[0] > 0.05 * spread[1]:
+        return None
+    return axes[:, 0]
+
+
+def _ring_up(R: np.ndarray, normal: np.ndarray | None) -> np.ndarray | None:
+    """Up as the centres' plane normal, on the side the cameras look away from,
+    when they look down or up across it by at least 10 degrees."""
+    if normal is None:
+        return None
+    looking = float(np.mean(R[:, 2] @ normal))
+    if abs(looking) < _TEN_DEGREES:
+        return None
+    return normal if looking < 0 else -normal
 
 
 def quarter_turns(camera: Camera, up: np.ndarray | None, parity: int | None = None) -> int:

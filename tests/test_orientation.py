@@ -136,3 +136,34 @@ def test_pva_infer_turns_a_rolled_ring_and_writes_maps_in_each_views_own_frame(t
         cam = read_cam_file(out / "cams" / f"{v:08d}_cam.txt")
         scene_cam = read_cam_file(rolled / "cams" / f"{v:08d}_cam.txt").scaled(0.25)
         assert np.allclose(cam.K, scene_cam.K) and np.allclose(cam.extrinsic, scene_cam.extrinsic)
+
+
+def _upright_after_turning(cams, up):
+    """Every view's image up as near the scene's up as its tilt allows."""
+    for c in cams:
+        _, t = turn_view(np.zeros((32, 64)), c, quarter_turns(c, up), 4)
+        best = np.hypot(*(c.R[:2] @ [0, 0, 1]))  # the cosine of the view's tilt
+        if -t.R[1] @ [0, 0, 1] < 0.99 * best:
+            return False
+    return True
+
+
+@pytest.mark.parametrize("elevation", [45, 60, 75])
+def test_rings_looking_steeply_down_are_turned_upright_whatever_their_roll(elevation):
+    h = np.tan(np.radians(elevation))
+    for rolls in ((0.0,), (90.0,), (0.0, 90.0, 180.0, -90.0), (180.0, 0.0, 0.0)):
+        cams = ring(12, height=h, rolls=rolls)
+        up = scene_up(cams)
+        assert up is not None and up @ [0, 0, 1] > 0.99, (elevation, rolls)
+        assert _upright_after_turning(cams, up)
+    # a half ring too: the centres still spread over their plane
+    cams = ring(7, height=h, rolls=(0.0, 90.0), arc=180.0)
+    assert scene_up(cams) @ [0, 0, 1] > 0.99 and _upright_after_turning(cams, scene_up(cams))
+
+
+def test_views_rolled_every_way_along_a_line_or_looking_across_their_plane_are_left_as_they_are():
+    rolls = (0.0, 90.0, 180.0, -90.0)
+    line = [look_at(np.array([x, -2.0, 0.5]), [x, 0, 0], roll_deg=rolls[i % 4]) for i, x in enumerate(np.linspace(-2, 2, 8))]
+    assert scene_up(line) is None  # no plane: up could be any normal of the line
+    level = [look_at(np.array([np.cos(a), np.sin(a), 0.0]), [0, 0, 0], roll_deg=rolls[i % 4]) for i, a in enumerate(np.linspace(0, 6, 8))]
+    assert scene_up(level) is None  # the plane's normal is known, its sign is not
