@@ -35,6 +35,10 @@ from pvamvs.core.camera import Camera
 # Rows of a camera's rotation after one counter-clockwise turn: new x = old y, new y = -old x.
 _Q = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 _TEN_DEGREES = float(np.sin(np.radians(10)))  # a clear tilt of the views against up
+# A view is turned only when up lies more than 60 degrees from its image up: the
+# scene's up is an estimate (an arc's image axes lean with it), and a view 45-60
+# degrees off gains little from a turn that could as well make it worse.
+_KEEP_COS = float(np.cos(np.radians(60)))
 
 
 def _family_axis(rows: np.ndarray) -> tuple[np.ndarray, float]:
@@ -108,8 +112,9 @@ def _ring_up(R: np.ndarray, normal: np.ndarray | None) -> np.ndarray | None:
 
 def quarter_turns(camera: Camera, up: np.ndarray | None, parity: int | None = None) -> int:
     """k counter-clockwise quarter turns that bring ``up`` nearest to image up
-    (0 when ``up`` is None or along the viewing direction); ``parity`` 0 or 1
-    restricts k to even or odd values (views of one network call share one shape)."""
+    (0 when ``up`` is None, along the viewing direction or within 60 degrees of
+    image up); ``parity`` 0 or 1 restricts k to even or odd values (views of one
+    network call share one shape)."""
     if up is None:
         return 0
     v = np.asarray(camera.R, np.float64) @ np.asarray(up, np.float64)  # up in camera coordinates
@@ -117,6 +122,8 @@ def quarter_turns(camera: Camera, up: np.ndarray | None, parity: int | None = No
         return 0
     # up appears in the image at angle a (x right, y down); a CCW turn adds 90 degrees to every
     # direction's angle measured towards -y, i.e. rotates (x, y) to (y, -x).
+    if parity is None and -v[1] >= np.hypot(v[0], v[1]) * _KEEP_COS:
+        return 0  # near enough upright: a turn would trade one tilt for another
     best, cost = 0, -np.inf
     x, y = float(v[0]), float(v[1])
     for k in range(4):

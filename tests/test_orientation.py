@@ -167,3 +167,12 @@ def test_views_rolled_every_way_along_a_line_or_looking_across_their_plane_are_l
     assert scene_up(line) is None  # no plane: up could be any normal of the line
     level = [look_at(np.array([np.cos(a), np.sin(a), 0.0]), [0, 0, 0], roll_deg=rolls[i % 4]) for i, a in enumerate(np.linspace(0, 6, 8))]
     assert scene_up(level) is None  # the plane's normal is known, its sign is not
+
+
+@pytest.mark.parametrize("roll, turned", [(50.0, False), (-55.0, False), (70.0, True), (-80.0, True), (150.0, True)])
+def test_a_view_is_turned_only_when_up_is_more_than_60_degrees_from_its_image_up(roll, turned):
+    cam = look_at(np.array([1.0, 0.0, 0.0]), [0, 0, 0], roll_deg=roll)
+    k = quarter_turns(cam, np.array([0.0, 0.0, 1.0]))
+    assert (k != 0) == turned
+    _, t = turn_view(np.zeros((32, 64)), cam, k, 4)
+    assert -t.R[1] @ [0, 0, 1] >= np.cos(np.radians(60)) - 1e-9
