@@ -34,7 +34,7 @@ from pvamvs.core.camera import Camera
 
 # Rows of a camera's rotation after one counter-clockwise turn: new x = old y, new y = -old x.
 _Q = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-_TEN_DEGREES = float(np.sin(np.radians(10)))  # a clear tilt of the views against up
+_SIN_10_DEGREES = float(np.sin(np.radians(10)))  # views clearly tilted against up
 # A view is turned only when up lies more than 60 degrees from its image up: the
 # scene's up is an estimate (an arc's image axes lean with it), and a view 45-60
 # degrees off gains little from a turn that could as well make it worse.
@@ -105,7 +105,7 @@ def _ring_up(R: np.ndarray, normal: np.ndarray | None) -> np.ndarray | None:
     if normal is None:
         return None
     looking = float(np.mean(R[:, 2] @ normal))
-    if abs(looking) < _TEN_DEGREES:
+    if abs(looking) < _SIN_10_DEGREES:
         return None
     return normal if looking < 0 else -normal
 
