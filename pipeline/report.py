@@ -167,7 +167,8 @@ def _photo(image_path: str | None, preview_path: str, map_size: tuple[int, int] 
     """BGR uint8 photo of a view: the scene's image, else the left panel of its preview."""
     if image_path is not None:
         data = np.fromfile(image_path, dtype=np.uint8)
-        img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+        # as stored, like the maps and cameras (EXIF orientation ignored, as pva-infer reads it)
+        img = cv2.imdecode(data, cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION) if data.size else None
         if img is not None:
             return img
     if os.path.isfile(preview_path) and map_size is not None:

@@ -157,6 +157,32 @@ def test_the_photo_comes_from_the_preview_when_the_scene_has_moved(tmp_path):
     assert "no photo" in Path(write_report(out).path).read_text()
 
 
+def _with_exif_orientation(jpeg: bytes, orientation: int) -> bytes:
+    """``jpeg`` with an EXIF segment holding only the orientation tag (6: shown turned 90 degrees clockwise)."""
+    import struct
+
+    tiff = b"MM\x00*" + struct.pack(">IH", 8, 1) + struct.pack(">HHIHH", 0x0112, 3, 1, orientation, 0) + struct.pack(">I", 0)
+    payload = b"Exif\x00\x00" + tiff
+    return jpeg[:2] + b"\xff\xe1" + struct.pack(">H", len(payload) + 2) + payload + jpeg[2:]
+
+
+def test_the_photo_is_shown_as_stored_like_its_maps_whatever_its_exif_orientation(tmp_path):
+    import cv2
+
+    out = fake_run(tmp_path, n_views=3)
+    png = tmp_path / "scene" / "images" / "00000000.png"
+    ok, jpeg = cv2.imencode(".jpg", cv2.imread(str(png)))
+    png.unlink()
+    (png.parent / "00000000.jpg").write_bytes(_with_exif_orientation(jpeg.tobytes(), 6))
+    assert cv2.imread(str(png.parent / "00000000.jpg")).shape[:2] == (128, 96)  # a viewer would turn it
+    import base64
+
+    uri = read_run(out).views[0].photo
+    assert uri is not None and uri.startswith("data:image/jpeg;base64,")
+    thumb = cv2.imdecode(np.frombuffer(base64.b64decode(uri.split(",", 1)[1]), np.uint8), cv2.IMREAD_COLOR)
+    assert thumb.shape[1] > thumb.shape[0]  # 128x96 as stored, as its 32x24 maps
+
+
 def test_pva_report_writes_where_asked_and_says_what(tmp_path):
     out = fake_run(tmp_path)
     proc = run_cmd("pva-report", str(out), "-o", str(tmp_path / "page.html"), "--max-points", "2000")
