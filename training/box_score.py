@@ -12,6 +12,7 @@ import sys
 
 import numpy as np
 
+from pvamvs.core.cli_support import run_cli
 from pvamvs.core.ply import read_ply
 
 
@@ -20,17 +21,20 @@ def distance_to_box(points: np.ndarray, bbox) -> np.ndarray:
     return np.linalg.norm(np.maximum(np.maximum(lo - points, points - hi), 0), axis=1)
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("ply")
-    p.add_argument("--bbox", type=float, nargs=6, required=True)
-    p.add_argument("--within", type=float, default=0.005, help="distance counted as on the box (default 5 mm)")
-    args = p.parse_args()
+def score(args) -> int:
     pts = np.asarray(read_ply(args.ply)[0], np.float64)
     d = distance_to_box(pts[:, :3], args.bbox)
     print(f"{args.ply}: {len(pts)} points, {np.mean(d <= args.within):.2%} within {args.within * 1000:g} mm of the box, "
           f"{np.mean(d == 0):.2%} inside")
     return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("ply")
+    p.add_argument("--bbox", type=float, nargs=6, required=True)
+    p.add_argument("--within", type=float, default=0.005, help="distance counted as on the box (default 5 mm)")
+    return run_cli("box_score.py", p, score, argv)
 
 
 if __name__ == "__main__":
