@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         cameras[v] = map_camera(cam, cam.size or image_size(scene.views[v].image_path), depths[v].shape)
 
     if args.mmp:
-        mmp_opt = options_from_args(MMPOptions, args, [*RUN_MMP_FIELDS, "edge_rel"], **{k: getattr(args, k) for k in RUN_FUSION_FIELDS})
+        mmp_opt = options_from_args(MMPOptions, args, [*RUN_MMP_FIELDS, "edge_rel"], **{k: getattr(args, k) for k in RUN_FUSION_FIELDS}).for_threshold(conf)
         depths, confs, mstats = mmp_aggregate(cameras, levels, scene.pairs, mmp_opt)
         for k in sorted({s.level for s in mstats}, reverse=True):
             cand = sum(s.candidates for s in mstats if s.level == k)

@@ -23,7 +23,9 @@ a level-k pixel takes the (upsampled) level-(k+1) depth and confidence when
   pixels, consistent with >= ``min_views`` sources), as PVA-MVSNet's MMP uses the
   coarse level's own filter mask.
 
-Depth and confidence are both replaced. Upsampling is edge-aware bilinear (in the
+Thresholds left None come from the photometric threshold (``MMPOptions.for_threshold``;
+``eps_high`` the threshold, ``eps_low`` 5/9 of it: PVA-MVSNet's 0.5 and 0.9 at 0.9,
+which this function assumes when none was given). Depth and confidence are both replaced. Upsampling is edge-aware bilinear (in the
 pixel-index convention of ``Camera.scaled``): a level-k pixel is filled only when
 the level-(k+1) pixels around it (those with non-zero bilinear weight) all passed
 and their depths differ by at most ``edge_rel`` (0.05: a slope of a few pixels'
@@ -34,6 +36,7 @@ what fusion uses. Inputs are not modified.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
@@ -44,10 +47,18 @@ from pvamvs.core.options import FINITE, NONNEG_INT, POSITIVE, POSITIVE_INT, chec
 from pvamvs.fusion.geometry import check_consistency, prepare_depth
 
 
+LOW_SHARE = 0.5 / 0.9  # PVA-MVSNet's eps_low over its eps_high
+DEFAULT_THRESHOLD = 0.9  # the photometric threshold assumed when a caller gives none
+
+
 @dataclass(frozen=True)
 class MMPOptions:
-    eps_low: float = option(0.5, "MMP: replace level-k pixels with confidence < this", FINITE, flag="--mmp-low")
-    eps_high: float = option(0.9, "MMP: by level-k+1 pixels with confidence > this", FINITE, flag="--mmp-high")
+    eps_low: float | None = option(
+        None, "MMP: replace level-k pixels with confidence < this (default: 5/9 of the photometric threshold, 0.5 at 0.9)", FINITE, flag="--mmp-low"
+    )
+    eps_high: float | None = option(
+        None, "MMP: by level-k+1 pixels with confidence > this (default: the photometric threshold)", FINITE, flag="--mmp-high"
+    )
     reproj: float = option(1.0, "MMP: reprojection error limit, map pixels", POSITIVE, cli=False)
     rel_depth: float = option(0.01, "MMP: relative depth difference limit", POSITIVE, cli=False)
     min_views: int = option(3, "MMP: consistent sources needed", NONNEG_INT, cli=False)
@@ -56,6 +67,16 @@ class MMPOptions:
 
     def __post_init__(self) -> None:
         check_options(self)
+
+    def for_threshold(self, conf: float) -> "MMPOptions":
+        """The thresholds left None set from a model's photometric threshold
+        ``conf``: PVA-MVSNet's 0.5 and 0.9 belong to a confidence whose fusion
+        threshold is 0.9, so a model calibrated to another threshold scales them."""
+        return dataclasses.replace(
+            self,
+            eps_low=LOW_SHARE * conf if self.eps_low is None else self.eps_low,
+            eps_high=conf if self.eps_high is None else self.eps_high,
+        )
 
 
 class _Upsampling:
@@ -154,6 +175,7 @@ def mmp_aggregate(
         h0, w0 = base[v].shape
         return cameras[v].scaled(shape[1] / w0, shape[0] / h0)
 
+    opt = opt.for_threshold(DEFAULT_THRESHOLD)
     eps_low, eps_high = np.float32(opt.eps_low), np.float32(opt.eps_high)
     stats: list[MMPViewStats] = []
     cur_d, cur_c = level_maps(len(levels) - 1)

@@ -62,15 +62,16 @@ class ReconstructOptions:
         check_options(self)
 
     def resolved(self, model: "DepthModel") -> tuple[FusionOptions, MMPOptions]:
-        """The fusion and MMP options this run uses with ``model``: its threshold,
-        the thread count, and MMP's geometric checks equal to fusion's."""
+        """The fusion and MMP options this run uses with ``model``: its threshold
+        (MMP's thresholds from it unless given), the thread count, and MMP's
+        geometric checks equal to fusion's."""
         fusion = dataclasses.replace(
             self.fusion,
             conf=model.info.photometric_threshold(self.conf, FusionOptions.conf),
             workers=self.threads or available_cpus(),
         )
         shared = {k: getattr(fusion, k) for k in RUN_FUSION_FIELDS}
-        return fusion, dataclasses.replace(self.mmp, **shared)
+        return fusion, dataclasses.replace(self.mmp.for_threshold(fusion.conf), **shared)
 
 
 DEMO_SEED = 100100  # seeds >= 100000 are never used for training (training/README.md)

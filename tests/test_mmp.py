@@ -131,3 +131,19 @@ def test_mmp_cascades_from_the_coarsest_level(pyramid):
     filled3 = sum(int((three[v] != level0[0][v]).sum()) for v in scene.cameras)
     assert {s.level for s in stats} == {0, 1}
     assert filled2 < 300 < 2000 < filled3
+
+
+def test_mmp_thresholds_follow_the_models_photometric_threshold(pyramid):
+    """A model whose confidences run on another scale (calibrated fusion threshold 0.5
+    instead of 0.9) gets the same MMP: its thresholds scale with the threshold."""
+    scene, _, level0, level1, _ = pyramid
+    assert MMPOptions().for_threshold(0.9) == MMPOptions(eps_low=0.5, eps_high=0.9)
+    assert MMPOptions(eps_low=0.2).for_threshold(0.5) == MMPOptions(eps_low=0.2, eps_high=0.5)
+    scale = np.float32(0.5 / 0.9)
+    scaled = [({v: d for v, d in lv[0].items()}, {v: c * scale for v, c in lv[1].items()}) for lv in (level0, level1)]
+    reference, _, ref_stats = mmp_aggregate(scene.cameras, [level0, level1], scene.pairs)
+    depths, _, stats = mmp_aggregate(scene.cameras, scaled, scene.pairs, MMPOptions().for_threshold(0.5))
+    assert sum(s.replaced for s in stats) == sum(s.replaced for s in ref_stats) > 3000
+    assert all(np.array_equal(depths[v], reference[v]) for v in scene.cameras)
+    _, _, fixed = mmp_aggregate(scene.cameras, scaled, scene.pairs, MMPOptions(eps_low=0.5, eps_high=0.9))
+    assert sum(s.replaced for s in fixed) == 0  # the paper's 0.9 is above every confidence of this model
