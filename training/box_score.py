@@ -3,7 +3,7 @@
     python training/box_score.py FUSED.ply --bbox XMIN YMIN ZMIN XMAX YMAX ZMAX
 
 Prints the point count, the share of points within 5 mm of the box and the share
-inside it: the real-photo check of docs/training.md (the Middlebury temple's box).
+inside it (``--outliers``: how far out the others are and how dark): the real-photo check of docs/training.md (the Middlebury temple's box).
 """
 from __future__ import annotations
 
@@ -22,10 +22,17 @@ def distance_to_box(points: np.ndarray, bbox) -> np.ndarray:
 
 
 def score(args) -> int:
-    pts = np.asarray(read_ply(args.ply)[0], np.float64)
+    xyz, rgb = read_ply(args.ply)[:2]
+    pts = np.asarray(xyz, np.float64)
     d = distance_to_box(pts[:, :3], args.bbox)
     print(f"{args.ply}: {len(pts)} points, {np.mean(d <= args.within):.2%} within {args.within * 1000:g} mm of the box, "
           f"{np.mean(d == 0):.2%} inside")
+    far = d > args.within
+    if args.outliers and far.any() and rgb is not None and (~far).any():
+        grey = np.asarray(rgb, np.float64).mean(axis=1)
+        q = np.percentile(d[far], [25, 50, 75]) * 1000
+        print(f"  outliers: {far.sum()} points, {q[0]:.1f} / {q[1]:.1f} / {q[2]:.1f} mm out (quartiles); "
+              f"median grey {np.median(grey[far]):.0f} against {np.median(grey[~far]):.0f} for the points on the box")
     return 0
 
 
@@ -34,6 +41,7 @@ def main(argv=None) -> int:
     p.add_argument("ply")
     p.add_argument("--bbox", type=float, nargs=6, required=True)
     p.add_argument("--within", type=float, default=0.005, help="distance counted as on the box (default 5 mm)")
+    p.add_argument("--outliers", action="store_true", help="also describe the points farther out: distance quartiles, median grey level")
     return run_cli("box_score.py", p, score, argv)
 
 
