@@ -46,7 +46,6 @@ from pvamvs.core.camera import Camera
 from pvamvs.core.options import FINITE, NONNEG_INT, POSITIVE, POSITIVE_INT, check_options, option
 from pvamvs.fusion.geometry import check_consistency, prepare_depth
 
-
 LOW_SHARE = 0.5 / 0.9  # PVA-MVSNet's eps_low over its eps_high
 DEFAULT_THRESHOLD = 0.9  # the photometric threshold assumed when a caller gives none
 
