@@ -25,7 +25,9 @@ a level-k pixel takes the (upsampled) level-(k+1) depth and confidence when
 
 Thresholds left None come from the photometric threshold (``MMPOptions.for_threshold``;
 ``eps_high`` the threshold, ``eps_low`` 5/9 of it: PVA-MVSNet's 0.5 and 0.9 at 0.9,
-which this function assumes when none was given). Depth and confidence are both replaced. Upsampling is edge-aware bilinear (in the
+which this function assumes when none was given).
+
+Depth and confidence are both replaced. Upsampling is edge-aware bilinear (in the
 pixel-index convention of ``Camera.scaled``): a level-k pixel is filled only when
 the level-(k+1) pixels around it (those with non-zero bilinear weight) all passed
 and their depths differ by at most ``edge_rel`` (0.05: a slope of a few pixels'
