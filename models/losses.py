@@ -43,3 +43,18 @@ def plane_cross_entropy(prob: torch.Tensor, depth_values: torch.Tensor, depth_gt
     lp1 = torch.gather(logp, 1, (lo + 1).unsqueeze(1)).squeeze(1)
     ce = -((1 - t) * lp0 + t * lp1)
     return ce[inside].mean()
+
+
+def confidence_off_surface(confidence: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean 4-plane confidence over the pixels without valid ground truth (mask <= 0.5).
+
+    Not in the paper. In scenes whose background is a void (no surface inside the
+    depth range, as behind a real capture's object), every hypothesis is wrong
+    there, so a sure estimate is an outlier that fusion keeps; this term teaches
+    the confidence to say so. The L1 alone leaves those pixels free. confidence/mask
+    [B,H,W]; 0 when every pixel has ground truth.
+    """
+    empty = mask <= 0.5
+    if not bool(empty.any()):
+        return confidence.sum() * 0.0
+    return confidence[empty].mean()

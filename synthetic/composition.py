@@ -21,7 +21,10 @@ import numpy as np
 
 from pvamvs.synthetic.primitives import KINDS, Ground, Primitive, Room, rotation_zyx
 from pvamvs.synthetic.rigs import Rig
-from pvamvs.synthetic.textures import TEXTURE_SIZE, Texture, dark_texture, plain_texture, random_texture
+from pvamvs.synthetic.textures import TEXTURE_SIZE, Texture, dark_texture, plain_texture, random_texture, void_texture
+
+# primitives[:BACKGROUND] of a scene are its ground and its room; the objects follow
+BACKGROUND = 2
 
 
 @dataclass(frozen=True)
@@ -35,6 +38,7 @@ class ObjectMix:
     specular: tuple[float, float]
     plain_prob: float = 0.0  # share of objects with a weakly textured material
     dark_prob: float = 0.0  # share of scenes with a dark ground and room
+    void_prob: float = 0.0  # share of the other (not dark) scenes whose ground and room are a black void without depth
     centred: bool = False  # objects clustered at the region's centre (one subject)
 
 
@@ -44,6 +48,9 @@ MIXES = {
     "demo": ObjectMix("demo", (("box", 0.35), ("ellipsoid", 0.35), ("cylinder", 0.3)), (6, 8), (0.15, 0.35), 0.2, 0.3, (0.05, 0.2)),
     "plaster": ObjectMix("plaster", (("box", 0.25), ("ellipsoid", 0.4), ("cylinder", 0.35)), (3, 8), (0.12, 0.45), 0.2, 0.35, (0.0, 0.1),
                          plain_prob=0.75, dark_prob=0.6, centred=True),
+    # a studio capture: the plaster mix on a black void (no surface behind the objects), else dark
+    "studio": ObjectMix("studio", (("box", 0.25), ("ellipsoid", 0.4), ("cylinder", 0.35)), (3, 8), (0.12, 0.45), 0.2, 0.35, (0.0, 0.1),
+                        plain_prob=0.75, dark_prob=0.3, void_prob=1.0, centred=True),
 }
 # Weakly textured materials of the plain objects and their odds.
 MATERIAL_ODDS = (("plaster", 0.5), ("paint", 0.3), ("plastic", 0.2))
@@ -51,12 +58,19 @@ MATERIAL_ODDS = (("plaster", 0.5), ("paint", 0.3), ("plastic", 0.2))
 
 @dataclass
 class SceneContent:
-    """``primitives[0]`` is the ground, ``[1]`` the room, the rest are objects."""
+    """``primitives[0]`` is the ground, ``[1]`` the room, the rest are objects.
+
+    ``void``: the ground and the room stand for a black void (a studio's black
+    cloth, the night sky): they hide what lies behind them, are near black, and
+    have no depth (0) in the ground truth, so the views' depth ranges span the
+    objects alone, as a real capture's do.
+    """
 
     primitives: list[Primitive]
     textures: list[Texture]
     light_dir: np.ndarray  # unit vector towards the key light
     n_objects: int
+    void: bool = False
 
 
 def _clear_of_cameras(center: np.ndarray, reach: float, cam_centers: np.ndarray, margin: float) -> bool:
@@ -106,12 +120,15 @@ def compose_scene(rng: np.random.Generator, rig: Rig, mix: ObjectMix) -> SceneCo
     textures: list[Texture] = []
     # drawn only for mixes that have them, so the older mixes keep their scenes
     dark = mix.dark_prob > 0 and rng.random() < mix.dark_prob
+    void = mix.void_prob > 0 and not dark and rng.random() < mix.void_prob
 
     def add_texture(world_per_tile: float, image: np.ndarray | None = None) -> int:
         textures.append(Texture(random_texture(rng) if image is None else image, TEXTURE_SIZE / world_per_tile))
         return len(textures) - 1
 
     def background_texture(world_per_tile: float) -> int:
+        if void:
+            return add_texture(world_per_tile, void_texture(rng))
         return add_texture(world_per_tile, dark_texture(rng) if dark else None)
 
     r = rig.region_radius
@@ -145,4 +162,4 @@ def compose_scene(rng: np.random.Generator, rig: Rig, mix: ObjectMix) -> SceneCo
     el = np.radians(rng.uniform(30.0, 75.0))
     az = rng.uniform(0, 2 * np.pi)
     light = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    return SceneContent([ground, room, *objects], textures, light, len(objects))
+    return SceneContent([ground, room, *objects], textures, light, len(objects), void)

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from pvamvs.core.camera import Camera
-from pvamvs.synthetic.composition import SceneContent
+from pvamvs.synthetic.composition import BACKGROUND, SceneContent
 from pvamvs.synthetic.primitives import Ground
 
 SHADOW_EPS = 1e-4
@@ -125,9 +125,16 @@ def depth_map(scene: SceneContent, cam: Camera, size: tuple[int, int]) -> np.nda
     """float32 [h,w] exact depth at integer pixels (0 where no surface)."""
     w, h = size
     ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
-    t, _ = trace(scene, cam.center, camera_rays(cam, xs, ys))
-    t[~np.isfinite(t)] = 0.0
-    return t.reshape(h, w).astype(np.float32)
+    t, idx = trace(scene, cam.center, camera_rays(cam, xs, ys))
+    return _depth_of(scene, t, idx).reshape(h, w)
+
+
+def _depth_of(scene: SceneContent, t: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """float32 depth per ray: 0 where nothing is hit, or only a void's ground or room."""
+    surface = np.isfinite(t)
+    if scene.void:
+        surface &= idx >= BACKGROUND
+    return np.where(surface, t, 0.0).astype(np.float32)
 
 
 def _triplanar(scene: SceneContent, prim, p_local: np.ndarray, n_local: np.ndarray, footprint_world: float) -> np.ndarray:
@@ -274,7 +281,7 @@ def render_view(
     centre_dirs = camera_rays(cam, xs, ys)
     t, idx = trace(scene, cam.center, centre_dirs)
     lit = pixel_shadows(scene, cam, centre_dirs, t, idx)
-    depth = np.where(np.isfinite(t), t, 0.0).reshape(h, w).astype(np.float32)
+    depth = _depth_of(scene, t, idx).reshape(h, w)
     for oy in offs:
         for ox in offs:
             rads = shade(scene, cam, camera_rays(cam, xs + ox, ys + oy), looks, 1.0 / ss, lit)

@@ -34,7 +34,8 @@ class RenderedScene:
     camera: str = "default"
 
     def params(self) -> dict:
-        extra = {} if self.camera == "default" else {"camera": self.camera}  # default scenes' scene.json stays as it was
+        # keys only where they differ from the default, so older scenes' scene.json stays as it was
+        extra = ({} if self.camera == "default" else {"camera": self.camera}) | ({"void": True} if self.content.void else {})
         return {
             "seed": self.seed,
             "rig": self.rig,

@@ -219,3 +219,9 @@ def dark_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndarr
     mean = tex.mean(axis=(0, 1), keepdims=True)
     tex = mean + (tex - mean) * rng.uniform(0.05, 0.4)
     return np.clip(tex * rng.uniform(0.02, 0.2), 0.0, 1.0).astype(np.float32)
+
+
+def void_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndarray:
+    """A near-black background (a black cloth in shadow): :func:`dark_texture` dimmed
+    by another 2-50x, so that only noise and a faint structure remain."""
+    return (dark_texture(rng, size) * rng.uniform(0.02, 0.5)).astype(np.float32)

@@ -97,3 +97,24 @@ def test_command_line_ring_plaster_real_scene_is_readable(tmp_path):
     scene = read_mvsnet_scene(out)
     assert sorted(scene.views) == [0, 1, 2, 3]
     assert all(v.camera.depth_min > 0 for v in scene.views.values())
+
+
+def test_studio_void_has_no_depth_and_ranges_span_the_objects():
+    """A void background hides what is behind it, renders near black and has no ground
+    truth, so each view's depth range is the objects' alone."""
+    voids = 0
+    for seed in range(6):
+        scene = render_scene(seed, 4, SIZE, "ring", "studio", 48, camera="real")
+        if not scene.content.void:
+            assert all((d > 0).all() for d in scene.depths)  # the dark room: depth everywhere
+            continue
+        voids += 1
+        assert scene.params()["void"] is True
+        for cam, depth, (img,) in zip(scene.cameras, scene.depths, scene.images):
+            empty = depth == 0
+            assert 0.05 < empty.mean() < 0.98
+            assert img[empty].mean() < 20 < img[~empty].mean()
+            assert cam.depth_min <= depth[~empty].min() and depth.max() <= cam.depth_max
+    assert voids >= 2  # 70% of the scenes
+    # the older mixes draw no void and keep their scenes
+    assert not render_scene(0, 2, SIZE, "ring", "plaster", 48).content.void

@@ -1,0 +1,24 @@
+#!/bin/sh
+# Fine-tuning of the bundled weights on studio captures (training/generate_studio.sh: a
+# black void behind the objects), the realistic scenes of run5.sh and the original kind,
+# at the inference setting (N = 5, D = 192), with the confidence on pixels without ground
+# truth (the void) as a second loss term. See training/README.md, docs/training.md.
+#
+#   DATA=folder training/run6.sh [RUN_DIR]
+#
+# DATA: the training-data folder (DATA/train, DATA/real, DATA/studio, DATA/val); RUN_DIR:
+# default $RUNS/run6 (RUNS default ./runs); INIT: the starting weights, default
+# $RUNS/recovered.ckpt (training/recover_from_onnx.py runtime/data/default.onnx); LIST:
+# the training list, default $RUNS/train_studio.txt (REAL="studio real"
+# training/real_list.sh LIST). Running it again continues the run (--resume auto).
+set -e
+DATA=${DATA:?set DATA to the training-data folder (see training/generate_data.sh)}
+RUNS=${RUNS:-runs}
+OUT=${1:-$RUNS/run6}
+INIT=${INIT:-$RUNS/recovered.ckpt}
+LIST=${LIST:-$RUNS/train_studio.txt}
+exec nice -n 5 pva-train \
+  --train-data "$DATA/train" --train-list "$LIST" --val-data "$DATA/val" --val-samples 8 \
+  -o "$OUT" --init "$INIT" --bn-eval --off-surface-weight 0.15 \
+  --arch vamvsnet --views 5 --depths 192 --depth-sampling inverse \
+  --size 128x96 --epochs 12 --steps-per-epoch 300 --lr 2e-4 --save-every 100 --log-every 50 --seed 6 --threads 1 --resume auto
