@@ -113,7 +113,7 @@ def test_studio_void_has_no_depth_and_ranges_span_the_objects():
         for cam, depth, (img,) in zip(scene.cameras, scene.depths, scene.images):
             empty = depth == 0
             assert 0.05 < empty.mean() < 0.98
-            assert img[empty].mean() < 20 < img[~empty].mean()
+            assert img[empty].mean() < 10 and img[empty].mean() < 0.5 * img[~empty].mean()
             assert cam.depth_min <= depth[~empty].min() and depth.max() <= cam.depth_max
     assert voids >= 2  # 70% of the scenes
     # the older mixes draw no void and keep their scenes

@@ -3,7 +3,9 @@
     python training/box_score.py FUSED.ply --bbox XMIN YMIN ZMIN XMAX YMAX ZMAX
 
 Prints the point count, the share of points within 5 mm of the box and the share
-inside it (``--outliers``: how far out the others are and how dark): the real-photo check of docs/training.md (the Middlebury temple's box).
+inside it (``--outliers``: how far out the others are, how dark, and how many lie in the
+plane of one of the box's faces): the real-photo check of docs/training.md (the
+Middlebury temple's box).
 """
 from __future__ import annotations
 
@@ -33,7 +35,22 @@ def score(args) -> int:
         q = np.percentile(d[far], [25, 50, 75]) * 1000
         print(f"  outliers: {far.sum()} points, {q[0]:.1f} / {q[1]:.1f} / {q[2]:.1f} mm out (quartiles); "
               f"median grey {np.median(grey[far]):.0f} against {np.median(grey[~far]):.0f} for the points on the box")
+        planes = face_planes(pts[far, :3], args.bbox, args.plane_within)
+        if planes:
+            print(f"  of them within {args.plane_within * 1000:g} mm of a face's plane (a surface continuing it, such as a floor at the bottom face): "
+                  + ", ".join(f"{n} at {face}" for face, n in planes))
     return 0
+
+
+FACES = ("x min", "y min", "z min", "x max", "y max", "z max")
+
+
+def face_planes(points: np.ndarray, bbox, tol: float) -> list[tuple[str, int]]:
+    """(face, count) of the points lying within ``tol`` of a box face's plane
+    (extended past the box), largest first; faces holding none are left out."""
+    bounds = np.asarray(bbox, np.float64)
+    counts = [(face, int(np.sum(np.abs(points[:, k % 3] - bounds[k]) <= tol))) for k, face in enumerate(FACES)]
+    return sorted([c for c in counts if c[1]], key=lambda c: -c[1])
 
 
 def main(argv=None) -> int:
@@ -41,7 +58,8 @@ def main(argv=None) -> int:
     p.add_argument("ply")
     p.add_argument("--bbox", type=float, nargs=6, required=True)
     p.add_argument("--within", type=float, default=0.005, help="distance counted as on the box (default 5 mm)")
-    p.add_argument("--outliers", action="store_true", help="also describe the points farther out: distance quartiles, median grey level")
+    p.add_argument("--plane-within", type=float, default=0.01, help="--outliers: distance counted as in a face's plane (default 10 mm)")
+    p.add_argument("--outliers", action="store_true", help="also describe the points farther out: distance quartiles, median grey level, how many lie in a face's plane")
     return run_cli("box_score.py", p, score, argv)
 
 
