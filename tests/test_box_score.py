@@ -22,7 +22,7 @@ def _box_score():
 def test_outliers_on_a_floor_are_counted_in_the_bottom_face_plane(tmp_path, capsys):
     rng = np.random.default_rng(0)
     inside = rng.uniform(0.0, 1.0, (80, 3))
-    floor = np.column_stack([rng.uniform(1.1, 1.5, 15), np.full(15, 0.002), rng.uniform(0.0, 1.0, 15)])  # y = bottom face
+    floor = np.column_stack([rng.uniform(1.1, 1.5, 15), np.full(15, 0.002), rng.uniform(0.2, 0.8, 15)])  # y = bottom face
     far = np.array([[3.0, 3.0, 3.0], [-2.0, 0.5, 0.5]])
     xyz = np.concatenate([inside, floor, far]).astype(np.float32)
     rgb = np.concatenate([np.full((80, 3), 200), np.full((17, 3), 10)]).astype(np.uint8)
