@@ -15,6 +15,7 @@ plastic: shading does the work), and in most scenes a dark background.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,10 +49,10 @@ MIXES = {
     "demo": ObjectMix("demo", (("box", 0.35), ("ellipsoid", 0.35), ("cylinder", 0.3)), (6, 8), (0.15, 0.35), 0.2, 0.3, (0.05, 0.2)),
     "plaster": ObjectMix("plaster", (("box", 0.25), ("ellipsoid", 0.4), ("cylinder", 0.35)), (3, 8), (0.12, 0.45), 0.2, 0.35, (0.0, 0.1),
                          plain_prob=0.75, dark_prob=0.6, centred=True),
-    # a studio capture: the plaster mix on a black void (no surface behind the objects), else dark
-    "studio": ObjectMix("studio", (("box", 0.25), ("ellipsoid", 0.4), ("cylinder", 0.35)), (3, 8), (0.12, 0.45), 0.2, 0.35, (0.0, 0.1),
-                        plain_prob=0.75, dark_prob=0.3, void_prob=1.0, centred=True),
 }
+# a studio capture: the plaster mix on a black void (no surface behind the objects) in 70%
+# of the scenes, a dark room in the rest
+MIXES["studio"] = dataclasses.replace(MIXES["plaster"], name="studio", dark_prob=0.3, void_prob=1.0)
 # Weakly textured materials of the plain objects and their odds.
 MATERIAL_ODDS = (("plaster", 0.5), ("paint", 0.3), ("plastic", 0.2))
 
