@@ -161,21 +161,22 @@ def test_off_surface_term_lowers_the_confidence_on_a_void(tmp_path):
     for w in (0.0, 1.0):
         run = tmp_path / f"w{w}"
         train(TrainOptions(out_dir=str(run), off_surface_weight=w, **opts))
-        model, _, _ = load_checkpoint(run / "latest.ckpt")
-        model.eval()
-        with torch.no_grad():
-            confs = [model(*network_inputs({k: torch.from_numpy(v)[None] for k, v in s.items()}))["confidence"][0].numpy() for s in samples]
+        confs = _confidence_maps(run, samples)
         void_conf[w] = float(np.concatenate([c[s["mask"] == 0] for c, s in zip(confs, samples)]).mean())
     assert void_conf[1.0] < void_conf[0.0] - 0.1, void_conf  # measured 0.41 against 0.68
 
 
-def _mean_confidence(run_dir, samples) -> float:
-    """The trained model's mean 4-plane confidence over the given samples."""
+def _confidence_maps(run_dir, samples) -> list[np.ndarray]:
+    """The trained model's 4-plane confidence map [H, W] of each sample."""
     model, _, _ = load_checkpoint(run_dir / "latest.ckpt")
     model.eval()
     with torch.no_grad():
-        confs = [float(model(*network_inputs({k: torch.from_numpy(v)[None] for k, v in s.items()}))["confidence"].mean()) for s in samples]
-    return float(np.mean(confs))
+        return [model(*network_inputs({k: torch.from_numpy(v)[None] for k, v in s.items()}))["confidence"][0].numpy() for s in samples]
+
+
+def _mean_confidence(run_dir, samples) -> float:
+    """The trained model's mean 4-plane confidence over the given samples."""
+    return float(np.mean([float(c.mean()) for c in _confidence_maps(run_dir, samples)]))
 
 
 # Measured on 2 cores, 4 seeds, 48 steps (the numbers in docs/opencv.md): the

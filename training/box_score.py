@@ -30,11 +30,13 @@ def score(args) -> int:
     print(f"{args.ply}: {len(pts)} points, {np.mean(d <= args.within):.2%} within {args.within * 1000:g} mm of the box, "
           f"{np.mean(d == 0):.2%} inside")
     far = d > args.within
-    if args.outliers and far.any() and rgb is not None and (~far).any():
-        grey = np.asarray(rgb, np.float64).mean(axis=1)
+    if args.outliers and far.any():
         q = np.percentile(d[far], [25, 50, 75]) * 1000
-        print(f"  outliers: {far.sum()} points, {q[0]:.1f} / {q[1]:.1f} / {q[2]:.1f} mm out (quartiles); "
-              f"median grey {np.median(grey[far]):.0f} against {np.median(grey[~far]):.0f} for the points on the box")
+        line = f"  outliers: {far.sum()} points, {q[0]:.1f} / {q[1]:.1f} / {q[2]:.1f} mm out (quartiles)"
+        if rgb is not None and (~far).any():
+            grey = np.asarray(rgb, np.float64).mean(axis=1)
+            line += f"; median grey {np.median(grey[far]):.0f} against {np.median(grey[~far]):.0f} for the points on the box"
+        print(line)
         planes = face_planes(pts[far, :3], args.bbox, args.plane_within)
         if planes:
             print(f"  of them within {args.plane_within * 1000:g} mm of a face's plane (a surface continuing it, such as a floor at the bottom face): "
