@@ -22,7 +22,7 @@ import numpy as np
 
 from pvamvs.synthetic.primitives import KINDS, Ground, Primitive, Room, rotation_zyx
 from pvamvs.synthetic.rigs import Rig
-from pvamvs.synthetic.textures import TEXTURE_SIZE, Texture, dark_texture, plain_texture, random_texture, void_texture
+from pvamvs.synthetic.textures import TEXTURE_SIZE, Texture, cloth_texture, dark_texture, plain_texture, random_texture, void_texture
 
 # primitives[:BACKGROUND] of a scene are its ground and its room; the objects follow
 BACKGROUND = 2
@@ -41,6 +41,7 @@ class ObjectMix:
     dark_prob: float = 0.0  # share of scenes with a dark ground and room
     void_prob: float = 0.0  # share of the other (not dark) scenes whose ground and room are a black void without depth
     centred: bool = False  # objects clustered at the region's centre (one subject)
+    void_look: str = "black"  # "black": near black; "cloth": a backdrop cloth from black to dark grey, with folds
 
 
 MIXES = {
@@ -53,6 +54,9 @@ MIXES = {
 # a studio capture: the plaster mix on a black void (no surface behind the objects) in 70%
 # of the scenes, a dark room in the rest
 MIXES["studio"] = dataclasses.replace(MIXES["plaster"], name="studio", dark_prob=0.3, void_prob=1.0)
+# the studio's void as the backdrop cloth a real capture has: lit near the subject, dark
+# grey with folds and a weave, still without depth; a dark room with depth in 15%
+MIXES["backdrop"] = dataclasses.replace(MIXES["studio"], name="backdrop", dark_prob=0.15, void_look="cloth")
 # Weakly textured materials of the plain objects and their odds.
 MATERIAL_ODDS = (("plaster", 0.5), ("paint", 0.3), ("plastic", 0.2))
 
@@ -129,7 +133,7 @@ def compose_scene(rng: np.random.Generator, rig: Rig, mix: ObjectMix) -> SceneCo
 
     def background_texture(world_per_tile: float) -> int:
         if void:
-            return add_texture(world_per_tile, void_texture(rng))
+            return add_texture(world_per_tile, cloth_texture(rng) if mix.void_look == "cloth" else void_texture(rng))
         return add_texture(world_per_tile, dark_texture(rng) if dark else None)
 
     r = rig.region_radius

@@ -225,3 +225,21 @@ def void_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndarr
     """A near-black background (a black cloth in shadow): :func:`dark_texture` dimmed
     by another 2-50x, so that only noise and a faint structure remain."""
     return (dark_texture(rng, size) * rng.uniform(0.02, 0.5)).astype(np.float32)
+
+
+def cloth_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndarray:
+    """A dark backdrop cloth lit near the subject: a near-neutral grey of 3-16% with
+    a fine weave and soft folds (broad, wavy bands of shading), from nearly black
+    to the grey of a black velvet under a lamp."""
+    x, y = _grid(size)
+    tint = 1.0 + rng.normal(0.0, 0.04, 3)
+    base = rng.uniform(0.03, 0.16)
+    weave = fourier_noise(rng, size, rng.uniform(0.2, 0.9)) * rng.uniform(0.06, 0.25)
+    kx, ky = rng.integers(-3, 4, 2)
+    if kx == 0 and ky == 0:
+        kx = 2
+    warp = fourier_noise(rng, size, 3.0) * rng.uniform(0.5, 2.5)
+    folds = np.sin(2 * np.pi * (kx * x + ky * y) / size + warp) * rng.uniform(0.15, 0.5)
+    blotch = fourier_noise(rng, size, rng.uniform(2.5, 3.5)) * rng.uniform(0.05, 0.2)
+    shade = np.clip(1.0 + weave + folds + blotch, 0.05, None)
+    return np.clip(base * shade[..., None] * tint, 0.0, 1.0).astype(np.float32)

@@ -118,3 +118,22 @@ def test_studio_void_has_no_depth_and_ranges_span_the_objects():
     assert voids >= 2  # 70% of the scenes
     # the older mixes draw no void and keep their scenes
     assert not render_scene(0, 2, SIZE, "ring", "plaster", 48).content.void
+
+
+def test_backdrop_void_is_a_dark_grey_cloth_without_depth():
+    """The backdrop mix's void has no depth either, but is a lit cloth: darker than
+    the objects, brighter than the studio's black, and with texture to match."""
+    greys, spreads = [], []
+    for seed in range(8):
+        scene = render_scene(seed, 3, SIZE, "ring", "backdrop", 48, camera="real")
+        if not scene.content.void:
+            continue
+        for depth, (img,) in zip(scene.depths, scene.images):
+            empty = depth == 0
+            assert 0.05 < empty.mean() < 0.98
+            grey = img.mean(axis=-1)
+            assert np.median(grey[empty]) < np.median(grey[~empty])
+            greys.append(np.median(grey[empty]))
+            spreads.append(np.percentile(grey[empty], 90) - np.percentile(grey[empty], 10))
+    assert len(greys) >= 6  # 85% of the scenes
+    assert 8 < np.median(greys) < 60 and np.median(spreads) > 5
