@@ -117,7 +117,8 @@ def add_option_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, 
                 kw["choices"] = f.metadata["choices"]
             if default is not None and "default" not in help_text:
                 help_text += f" (default {default:g})" if isinstance(default, float) else f" (default {default})"
-            kw["metavar"] = flag_of(f).lstrip("-").upper().replace("-", "_")
+            if not f.metadata["choices"]:  # argparse then lists the choices in the usage
+                kw["metavar"] = flag_of(f).lstrip("-").upper().replace("-", "_")
         parser.add_argument(flag_of(f), help=help_text, **kw)
 
 

@@ -83,7 +83,7 @@ class DemoOptions:
     views: int = option(10, "views in the scene", Rule(int, 3))
     size: tuple[int, int] = (320, 256)
     mix: str = option("demo", "object mix of the scene (none of them is seen in training at seeds >= 100000)", choices=sorted(MIXES))
-    rig: str = option("arc", "camera rig: object-centred arc (DTU-like) or walk-through", choices=RIGS)
+    rig: str = option("arc", "camera rig: object-centred arc (DTU-like) or ring, or a walk-through", choices=RIGS)
     overwrite: bool = option(False, "replace an earlier demo in the output folder")
     report: bool = option(True, "write OUT/report.html", cli=False)
 
