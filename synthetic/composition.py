@@ -11,12 +11,16 @@ proportions, counts and sizes, more floating and thin objects) for validation
 on object mixes the model never saw; ``demo`` a tidy, varied one;
 ``plaster`` closer to real captures of one object: a few objects clustered
 at the centre, most of them weakly textured (plaster, paint, matte
-plastic: shading does the work), and in most scenes a dark background.
+plastic: shading does the work), and in most scenes a dark background;
+``studio`` the plaster objects on a black void without depth (nothing behind
+the subject, as in a studio capture), and ``backdrop`` the same void as a lit
+dark-grey cloth with folds, the backdrop a real capture has.
 """
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -41,7 +45,7 @@ class ObjectMix:
     dark_prob: float = 0.0  # share of scenes with a dark ground and room
     void_prob: float = 0.0  # share of the other (not dark) scenes whose ground and room are a black void without depth
     centred: bool = False  # objects clustered at the region's centre (one subject)
-    void_look: str = "black"  # "black": near black; "cloth": a backdrop cloth from black to dark grey, with folds
+    void_look: Literal["black", "cloth"] = "black"  # "black": near black; "cloth": a backdrop cloth from black to dark grey, with folds
 
 
 MIXES = {
