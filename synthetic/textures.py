@@ -64,14 +64,19 @@ def _noise_field(rng, size):
     return _to_unit(fourier_noise(rng, size, rng.uniform(1.6, 3.2)))
 
 
-def _stripes_field(rng, size):
+def _wavy_bands(rng, size: int, k_max: int, k_default: int, warp: tuple[float, float]) -> np.ndarray:
+    """sin of a tileable plane wave (integer frequencies up to ``k_max`` per tile,
+    never both 0) bent by low-frequency noise: stripes, wood, folds."""
     x, y = _grid(size)
-    kx, ky = rng.integers(-6, 7, 2)
+    kx, ky = rng.integers(-k_max, k_max + 1, 2)
     if kx == 0 and ky == 0:
-        kx = 3
+        kx = k_default
     phase = 2 * np.pi * (kx * x + ky * y) / size
-    warp = fourier_noise(rng, size, 3.0) * rng.uniform(0.0, 2.5)  # wood-like wobble
-    s = 0.5 + 0.5 * np.sin(phase + warp)
+    return np.sin(phase + fourier_noise(rng, size, 3.0) * rng.uniform(*warp))
+
+
+def _stripes_field(rng, size):
+    s = 0.5 + 0.5 * _wavy_bands(rng, size, 6, 3, (0.0, 2.5))  # wood-like wobble
     sharp = rng.uniform(1.0, 8.0)
     return 1.0 / (1.0 + np.exp(-sharp * (s - 0.5) * 2))
 
@@ -231,15 +236,10 @@ def cloth_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndar
     """A dark backdrop cloth lit near the subject: a near-neutral grey of 3-16% with
     a fine weave and soft folds (broad, wavy bands of shading), from nearly black
     to the grey of a black velvet under a lamp."""
-    x, y = _grid(size)
     tint = 1.0 + rng.normal(0.0, 0.04, 3)
     base = rng.uniform(0.03, 0.16)
     weave = fourier_noise(rng, size, rng.uniform(0.2, 0.9)) * rng.uniform(0.06, 0.25)
-    kx, ky = rng.integers(-3, 4, 2)
-    if kx == 0 and ky == 0:
-        kx = 2
-    warp = fourier_noise(rng, size, 3.0) * rng.uniform(0.5, 2.5)
-    folds = np.sin(2 * np.pi * (kx * x + ky * y) / size + warp) * rng.uniform(0.15, 0.5)
+    folds = _wavy_bands(rng, size, 3, 2, (0.5, 2.5)) * rng.uniform(0.15, 0.5)
     blotch = fourier_noise(rng, size, rng.uniform(2.5, 3.5)) * rng.uniform(0.05, 0.2)
     shade = np.clip(1.0 + weave + folds + blotch, 0.05, None)
     return np.clip(base * shade[..., None] * tint, 0.0, 1.0).astype(np.float32)
