@@ -58,3 +58,21 @@ def confidence_off_surface(confidence: torch.Tensor, mask: torch.Tensor) -> torc
     if not bool(empty.any()):
         return confidence.sum() * 0.0
     return confidence[empty].mean()
+
+
+def confidence_on_surface(confidence: torch.Tensor, depth_est: torch.Tensor, depth_gt: torch.Tensor, mask: torch.Tensor, rel_tol: float = 0.01) -> torch.Tensor:
+    """Mean shortfall of the 4-plane confidence (1 - confidence) over the pixels whose estimate is right.
+
+    Not in the paper. The counterpart of confidence_off_surface: that term alone
+    lowers the confidence everywhere, on the weakly textured objects as well as on
+    the void, and fusion then drops those objects. This one holds the confidence up
+    where the ground truth is valid and the depth is within rel_tol of it (1%: the
+    4-plane window of D=192 and fusion's depth check), and leaves wrong estimates
+    free. Which pixels count is not differentiated. confidence/depth_est/depth_gt/mask
+    [B,H,W]; 0 when no pixel is right.
+    """
+    with torch.no_grad():
+        right = (mask > 0.5) & ((depth_est - depth_gt).abs() <= rel_tol * depth_gt.abs())
+    if not bool(right.any()):
+        return confidence.sum() * 0.0
+    return (1.0 - confidence[right]).mean()

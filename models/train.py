@@ -38,7 +38,7 @@ from pvamvs.core.errors import InputError
 from pvamvs.models.checkpoint import read_checkpoint, save_checkpoint
 from pvamvs.models.config import ARCHS, DEFAULT_COST_SIGN, ModelConfig
 from pvamvs.models.datasets import FORMATS, Augment
-from pvamvs.models.losses import confidence_off_surface, masked_l1, plane_cross_entropy
+from pvamvs.models.losses import confidence_off_surface, confidence_on_surface, masked_l1, plane_cross_entropy
 from pvamvs.models.network import DepthNet
 from pvamvs.models.warping import relative_projection
 
@@ -80,6 +80,7 @@ class TrainOptions:
     init: str | None = None  # start from these weights (fresh optimizer and schedule)
     ce_weight: float = 0.0  # weight of plane_cross_entropy added to the paper's L1 (0: the paper's loss)
     off_surface_weight: float = 0.0  # weight of confidence_off_surface added to the loss (0: the paper's loss)
+    on_surface_weight: float = 0.0  # weight of confidence_on_surface added to the loss (0: the paper's loss)
     bn_eval: bool = False  # BatchNorm layers use (and keep) their running statistics while training
     keep_epochs: bool = True
     extra: dict = field(default_factory=dict)
@@ -384,6 +385,8 @@ def _train(opts: TrainOptions, d: Dist, device: torch.device, log: RunLog) -> li
                 loss = loss + opts.ce_weight * plane_cross_entropy(out["prob"], batch["depth_values"], batch["depth"], batch["mask"])
             if opts.off_surface_weight:
                 loss = loss + opts.off_surface_weight * confidence_off_surface(out["confidence"], batch["mask"])
+            if opts.on_surface_weight:
+                loss = loss + opts.on_surface_weight * confidence_on_surface(out["confidence"], out["depth"], batch["depth"], batch["mask"])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -476,6 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--resume", help="checkpoint to continue from, or 'auto' for RUN_DIR/latest.ckpt if present")
     g.add_argument("--ce-weight", type=nonneg_float, default=0.0, help="add this times the cross-entropy of the probability volume at the ground-truth plane to the L1 loss (default 0: the paper's loss)")
     g.add_argument("--off-surface-weight", type=nonneg_float, default=0.0, help="add this times the mean confidence on pixels without ground truth (a void behind the objects) to the loss (default 0: the paper's loss)")
+    g.add_argument("--on-surface-weight", type=nonneg_float, default=0.0, help="add this times the mean of 1 - confidence on pixels whose depth is within 1%% of the ground truth to the loss, so that the off-surface term does not lower the confidence on the objects too (default 0: the paper's loss)")
     g.add_argument("--bn-eval", action="store_true", help="keep BatchNorm layers in eval mode (running statistics, not updated): for --init weights recovered from an ONNX file")
     g.add_argument("--init", metavar="CKPT", help="start from this checkpoint's weights (any N and D; new optimizer and schedule)")
     g.add_argument("--save-every", type=positive(int), help="also write latest.ckpt every N steps")

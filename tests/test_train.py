@@ -9,7 +9,7 @@ import pytest
 torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
 
 from pvamvs.models.checkpoint import load_checkpoint, read_checkpoint
-from pvamvs.models.losses import confidence_off_surface, plane_cross_entropy
+from pvamvs.models.losses import confidence_off_surface, confidence_on_surface, plane_cross_entropy
 from pvamvs.models.train import TrainOptions, build_dataset, depth_errors, lr_at, main, network_inputs, summarise, train
 from pvamvs.synthetic import generate_scenes
 
@@ -146,6 +146,20 @@ def test_confidence_off_surface_is_the_mean_confidence_where_ground_truth_is_mis
     np.testing.assert_allclose(conf.grad.numpy(), [[[0.0, 0.5], [0.5, 0.0]]])
     full = confidence_off_surface(conf, torch.ones_like(mask))
     assert float(full) == 0.0 and full.requires_grad
+
+
+def test_confidence_on_surface_holds_up_the_confidence_where_the_depth_is_right():
+    conf = torch.tensor([[[0.9, 0.2], [0.6, 0.1]]], requires_grad=True)
+    est = torch.tensor([[[1.0, 2.0], [3.0, 4.0]]])
+    gt = torch.tensor([[[1.005, 2.0], [3.5, 4.0]]])  # right, right, 14% off, right
+    mask = torch.tensor([[[1.0, 1.0], [1.0, 0.0]]])  # the last pixel has no ground truth
+    loss = confidence_on_surface(conf, est, gt, mask)
+    assert float(loss) == pytest.approx(((1 - 0.9) + (1 - 0.2)) / 2)
+    loss.backward()
+    # only the right estimates are pushed (up); the wrong one and the void are left free
+    np.testing.assert_allclose(conf.grad.numpy(), [[[-0.5, -0.5], [0.0, 0.0]]])
+    none = confidence_on_surface(conf, est + 1.0, gt, mask)
+    assert float(none) == 0.0 and none.requires_grad
 
 
 def test_off_surface_term_lowers_the_confidence_on_a_void(tmp_path):
