@@ -5,12 +5,9 @@ import numpy as np
 import trimesh
 from support import run_cmd, shared_path
 
+from pvamvs.evaluation.box import distance_to_box
+
 BBOX = (-0.073568, 0.021728, -0.012445, 0.028855, 0.181892, 0.062736)
-
-
-def distance_to_box(points, bbox):
-    lo, hi = np.array(bbox[:3]), np.array(bbox[3:])
-    return np.linalg.norm(np.maximum(np.maximum(lo - points, points - hi), 0), axis=1)
 
 
 def test_middlebury_temple_runs_all_views_and_fuses_inside_the_box(tmp_path):

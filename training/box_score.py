@@ -16,11 +16,7 @@ import numpy as np
 
 from pvamvs.core.cli_support import run_cli
 from pvamvs.core.ply import read_ply
-
-
-def distance_to_box(points: np.ndarray, bbox) -> np.ndarray:
-    lo, hi = np.array(bbox[:3]), np.array(bbox[3:])
-    return np.linalg.norm(np.maximum(np.maximum(lo - points, points - hi), 0), axis=1)
+from pvamvs.evaluation.box import distance_to_box
 
 
 def score(args) -> int:
