@@ -60,7 +60,9 @@ def confidence_off_surface(confidence: torch.Tensor, mask: torch.Tensor) -> torc
     return confidence[empty].mean()
 
 
-def confidence_on_surface(confidence: torch.Tensor, depth_est: torch.Tensor, depth_gt: torch.Tensor, mask: torch.Tensor, rel_tol: float = 0.01) -> torch.Tensor:
+def confidence_on_surface(
+    confidence: torch.Tensor, depth_est: torch.Tensor, depth_gt: torch.Tensor, mask: torch.Tensor, rel_tol: float = 0.01, void_only: bool = False,
+) -> torch.Tensor:
     """Mean shortfall of the 4-plane confidence (1 - confidence) over the pixels whose estimate is right.
 
     Not in the paper. The counterpart of confidence_off_surface: that term alone
@@ -68,11 +70,15 @@ def confidence_on_surface(confidence: torch.Tensor, depth_est: torch.Tensor, dep
     the void, and fusion then drops those objects. This one holds the confidence up
     where the ground truth is valid and the depth is within rel_tol of it (1%: the
     4-plane window of D=192 and fusion's depth check), and leaves wrong estimates
-    free. Which pixels count is not differentiated. confidence/depth_est/depth_gt/mask
-    [B,H,W]; 0 when no pixel is right.
+    free. Which pixels count is not differentiated. ``void_only``: only in the samples
+    that have pixels without ground truth (the objects in front of a void), so that
+    floors and walls with depth, which look like a real capture's backdrop cloth, are
+    not pushed up. confidence/depth_est/depth_gt/mask [B,H,W]; 0 when no pixel counts.
     """
     with torch.no_grad():
         right = (mask > 0.5) & ((depth_est - depth_gt).abs() <= rel_tol * depth_gt.abs())
+        if void_only:
+            right &= (mask <= 0.5).flatten(1).any(dim=1)[:, None, None]
     if not bool(right.any()):
         return confidence.sum() * 0.0
     return (1.0 - confidence[right]).mean()

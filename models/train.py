@@ -81,6 +81,7 @@ class TrainOptions:
     ce_weight: float = 0.0  # weight of plane_cross_entropy added to the paper's L1 (0: the paper's loss)
     off_surface_weight: float = 0.0  # weight of confidence_off_surface added to the loss (0: the paper's loss)
     on_surface_weight: float = 0.0  # weight of confidence_on_surface added to the loss (0: the paper's loss)
+    on_surface_scope: str = "all"  # "all": every sample; "void": only the samples with a void (confidence_on_surface's void_only)
     bn_eval: bool = False  # BatchNorm layers use (and keep) their running statistics while training
     keep_epochs: bool = True
     extra: dict = field(default_factory=dict)
@@ -386,7 +387,8 @@ def _train(opts: TrainOptions, d: Dist, device: torch.device, log: RunLog) -> li
             if opts.off_surface_weight:
                 loss = loss + opts.off_surface_weight * confidence_off_surface(out["confidence"], batch["mask"])
             if opts.on_surface_weight:
-                loss = loss + opts.on_surface_weight * confidence_on_surface(out["confidence"], out["depth"], batch["depth"], batch["mask"])
+                loss = loss + opts.on_surface_weight * confidence_on_surface(
+                    out["confidence"], out["depth"], batch["depth"], batch["mask"], void_only=opts.on_surface_scope == "void")
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -480,6 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--ce-weight", type=nonneg_float, default=0.0, help="add this times the cross-entropy of the probability volume at the ground-truth plane to the L1 loss (default 0: the paper's loss)")
     g.add_argument("--off-surface-weight", type=nonneg_float, default=0.0, help="add this times the mean confidence on pixels without ground truth (a void behind the objects) to the loss (default 0: the paper's loss)")
     g.add_argument("--on-surface-weight", type=nonneg_float, default=0.0, help="add this times the mean of 1 - confidence on pixels whose depth is within 1%% of the ground truth to the loss, so that the off-surface term does not lower the confidence on the objects too (default 0: the paper's loss)")
+    g.add_argument("--on-surface-scope", choices=("all", "void"), default="all", help="where --on-surface-weight acts: all: every sample; void: only the samples that have pixels without ground truth, the objects in front of a void (default all)")
     g.add_argument("--bn-eval", action="store_true", help="keep BatchNorm layers in eval mode (running statistics, not updated): for --init weights recovered from an ONNX file")
     g.add_argument("--init", metavar="CKPT", help="start from this checkpoint's weights (any N and D; new optimizer and schedule)")
     g.add_argument("--save-every", type=positive(int), help="also write latest.ckpt every N steps")

@@ -162,6 +162,15 @@ def test_confidence_on_surface_holds_up_the_confidence_where_the_depth_is_right(
     assert float(none) == 0.0 and none.requires_grad
 
 
+def test_confidence_on_surface_void_only_skips_the_samples_without_a_void():
+    conf = torch.tensor([[[0.9, 0.2]], [[0.6, 0.1]]])
+    depth = torch.ones(2, 1, 2)
+    mask = torch.tensor([[[1.0, 0.0]], [[1.0, 1.0]]])  # a void in the first sample only
+    assert float(confidence_on_surface(conf, depth, depth, mask)) == pytest.approx(((1 - 0.9) + (1 - 0.6) + (1 - 0.1)) / 3)
+    assert float(confidence_on_surface(conf, depth, depth, mask, void_only=True)) == pytest.approx(1 - 0.9)
+    assert float(confidence_on_surface(conf, depth, depth, torch.ones_like(mask), void_only=True)) == 0.0
+
+
 def test_off_surface_term_lowers_the_confidence_on_a_void(tmp_path):
     """Studio scenes (a void behind the objects): training with the term makes the
     model less sure on the void than the same run without it."""
