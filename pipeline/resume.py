@@ -12,8 +12,9 @@ or cluster worker) left half done.
 
 One run at a time: a run holds an advisory lock (``flock``) on ``OUT/.pva/lock``
 from before it touches the folder until its summary is written; the file holds
-its pid. A second run on the same folder, from another process or another
-thread, stops at once with an ``InputError`` naming the folder and that pid.
+its pid while it runs. A second run on the same folder, from another process or
+another thread, stops at once with an ``InputError`` naming the folder and that
+pid.
 The lock goes with the process (a killed run leaves nothing to clean up). On a
 system without ``fcntl`` (Windows) there is no lock.
 """
@@ -25,6 +26,7 @@ import hashlib
 import json
 import os
 import threading
+import time
 from typing import Iterator
 
 from pvamvs.core.atomic import write_bytes_atomic
@@ -40,6 +42,7 @@ MARKER = ".pva"
 LOCK_FILE = "lock"
 _held: dict[str, tuple[int, int]] = {}  # folder -> (thread holding its lock, nesting depth)
 _held_guard = threading.Lock()
+_PID_WAIT_S = 2.0  # how long a refused run waits for the holder's pid to appear
 
 
 def view_key(model_sha: str, settings: dict, scene: Scene, ids: list[int]) -> str:
@@ -165,7 +168,7 @@ def locked_output(out_dir: str | os.PathLike, overwrite: bool = False) -> Iterat
         with _held_guard:
             _held.pop(key, None)
         if fd is not None:
-            os.close(fd)  # releases the flock
+            _unlock(fd)
 
 
 def _lock(out_dir: str) -> int | None:
@@ -176,20 +179,38 @@ def _lock(out_dir: str) -> int | None:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as e:
         raise InputError(out_dir, f"cannot create the lock file {MARKER}/{LOCK_FILE} ({e.strerror or e})") from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
-        os.close(fd)
-        raise InputError(
-            out_dir, f"output folder is in use by another run (pid {holder[:12]}); wait for it to finish or choose another output folder"
-        ) from None
-    except OSError:  # a file system without locks (ENOLCK, EINVAL): run unlocked
-        os.close(fd)
-        return None
+    # The holder writes its pid just after taking the lock, so a run that lost the
+    # race by microseconds may find the file still empty: it reads again for a
+    # moment, and takes the lock itself if the holder let go in the meantime.
+    deadline = time.monotonic() + _PID_WAIT_S
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            break
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+            if holder or time.monotonic() > deadline:
+                os.close(fd)
+                raise InputError(
+                    out_dir,
+                    f"output folder is in use by another run (pid {holder[:12] or 'unknown'}); "
+                    "wait for it to finish or choose another output folder",
+                ) from None
+            time.sleep(0.01)
+        except OSError:  # a file system without locks (ENOLCK, EINVAL): run unlocked
+            os.close(fd)
+            return None
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     except OSError:
         pass  # the lock holds without the pid
     return fd
+
+
+def _unlock(fd: int) -> None:
+    try:
+        os.ftruncate(fd, 0)  # no stale pid for the next run's competitor to read
+    except OSError:
+        pass
+    os.close(fd)  # releases the flock

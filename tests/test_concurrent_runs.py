@@ -75,6 +75,43 @@ def test_another_thread_of_the_same_process_is_refused(scene, tmp_path, model):
     infer_scene(model, load_scene(scene), out, InferOptions(levels=1))  # released
 
 
+fcntl = pytest.importorskip("fcntl")
+
+
+def _hold_without_pid(out):
+    """The moment between a run's flock and its pid write, held open."""
+    (out / ".pva").mkdir(parents=True)
+    fd = os.open(out / ".pva" / "lock", os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    return fd
+
+
+def test_a_run_that_loses_the_race_by_a_moment_names_the_holders_pid(tmp_path):
+    out = tmp_path / "out"
+    fd = _hold_without_pid(out)
+    writer = threading.Timer(0.2, lambda: os.pwrite(fd, b"4242\n", 0))
+    writer.start()
+    try:
+        with pytest.raises(InputError) as caught:
+            with locked_output(out):
+                pass
+    finally:
+        writer.join()
+        os.close(fd)
+    assert str(caught.value) == f"{out}: " + LOCKED.format(pid=4242)
+
+
+def test_a_holder_that_lets_go_while_waited_on_hands_the_lock_over(tmp_path):
+    out = tmp_path / "out"
+    fd = _hold_without_pid(out)
+    releaser = threading.Timer(0.2, os.close, (fd,))
+    releaser.start()
+    with locked_output(out):
+        assert (out / ".pva" / "lock").read_text().strip() == str(os.getpid())
+    releaser.join()
+    assert (out / ".pva" / "lock").read_text() == "", "a finished run left its pid behind"
+
+
 def test_a_foreign_folder_is_still_refused_before_any_lock(scene, tmp_path, model):
     out = tmp_path / "theirs"
     out.mkdir()
