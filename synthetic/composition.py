@@ -13,8 +13,9 @@ on object mixes the model never saw; ``demo`` a tidy, varied one;
 at the centre, most of them weakly textured (plaster, paint, matte
 plastic: shading does the work), and in most scenes a dark background;
 ``studio`` the plaster objects on a black void without depth (nothing behind
-the subject, as in a studio capture), and ``backdrop`` the same void as a lit
-dark-grey cloth with folds, the backdrop a real capture has.
+the subject, as in a studio capture), ``backdrop`` the same void as a lit
+dark-grey cloth with folds, the backdrop a real capture has, and ``backdrop_streaked``
+that cloth with the streaks of its pile.
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ import numpy as np
 
 from pvamvs.synthetic.primitives import KINDS, Ground, Primitive, Room, rotation_zyx
 from pvamvs.synthetic.rigs import Rig
-from pvamvs.synthetic.textures import TEXTURE_SIZE, Texture, cloth_texture, dark_texture, plain_texture, random_texture, void_texture
+from pvamvs.synthetic.textures import TEXTURE_SIZE, Texture, cloth_texture, dark_texture, plain_texture, random_texture, streaked_cloth_texture, void_texture
 
 # primitives[:BACKGROUND] of a scene are its ground and its room; the objects follow
 BACKGROUND = 2
@@ -45,7 +46,9 @@ class ObjectMix:
     dark_prob: float = 0.0  # share of scenes with a dark ground and room
     void_prob: float = 0.0  # share of the other (not dark) scenes whose ground and room are a black void without depth
     centred: bool = False  # objects clustered at the region's centre (one subject)
-    void_look: Literal["black", "cloth"] = "black"  # "black": near black; "cloth": a backdrop cloth from black to dark grey, with folds
+    # "black": near black; "cloth": a backdrop cloth from black to dark grey, with folds;
+    # "streaked_cloth": the same cloth with the streaks of its pile, greys from 3 to 22%
+    void_look: Literal["black", "cloth", "streaked_cloth"] = "black"
 
 
 MIXES = {
@@ -61,6 +64,8 @@ MIXES["studio"] = dataclasses.replace(MIXES["plaster"], name="studio", dark_prob
 # the studio's void as the backdrop cloth a real capture has: lit near the subject, dark
 # grey with folds and a weave, still without depth; a dark room with depth in 15%
 MIXES["backdrop"] = dataclasses.replace(MIXES["studio"], name="backdrop", dark_prob=0.15, void_look="cloth")
+# the backdrop's rigs (same seeds) with the cloth's pile streaked
+MIXES["backdrop_streaked"] = dataclasses.replace(MIXES["backdrop"], name="backdrop_streaked", void_look="streaked_cloth")
 # Weakly textured materials of the plain objects and their odds.
 MATERIAL_ODDS = (("plaster", 0.5), ("paint", 0.3), ("plastic", 0.2))
 
@@ -137,7 +142,8 @@ def compose_scene(rng: np.random.Generator, rig: Rig, mix: ObjectMix) -> SceneCo
 
     def background_texture(world_per_tile: float) -> int:
         if void:
-            return add_texture(world_per_tile, cloth_texture(rng) if mix.void_look == "cloth" else void_texture(rng))
+            look = {"cloth": cloth_texture, "streaked_cloth": streaked_cloth_texture}.get(mix.void_look, void_texture)
+            return add_texture(world_per_tile, look(rng))
         return add_texture(world_per_tile, dark_texture(rng) if dark else None)
 
     r = rig.region_radius

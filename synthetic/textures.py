@@ -243,3 +243,34 @@ def cloth_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndar
     blotch = fourier_noise(rng, size, rng.uniform(2.5, 3.5)) * rng.uniform(0.05, 0.2)
     shade = np.clip(1.0 + weave + folds + blotch, 0.05, None)
     return np.clip(base * shade[..., None] * tint, 0.0, 1.0).astype(np.float32)
+
+
+def _fibre_noise(rng: np.random.Generator, size: int, stretch: float) -> np.ndarray:
+    """Periodic noise stretched ``stretch`` times along a random direction (the
+    streaks of a cloth's pile), zero mean, unit std."""
+    fy = np.fft.fftfreq(size)[:, None] * size
+    fx = np.fft.rfftfreq(size)[None, :] * size
+    th = rng.uniform(0, np.pi)
+    u = fx * np.cos(th) + fy * np.sin(th)
+    v = -fx * np.sin(th) + fy * np.cos(th)
+    f = np.sqrt((u * stretch) ** 2 + (v / stretch) ** 2)
+    amp = np.where(np.hypot(fx, fy) >= 1, np.maximum(f, 1e-9) ** (-rng.uniform(0.6, 1.4) / 2), 0.0)
+    spec = amp * (rng.standard_normal(amp.shape) + 1j * rng.standard_normal(amp.shape))
+    n = np.fft.irfft2(spec, s=(size, size))
+    n -= n.mean()
+    return (n / (n.std() + 1e-12)).astype(np.float32)
+
+
+def streaked_cloth_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndarray:
+    """:func:`cloth_texture` with the streaks of a cloth's pile along one direction,
+    over a wider range of greys (3-22%, log-uniform: as often near black, sometimes
+    brighter) and a fainter weave: the look of the cloth real object captures stand on
+    where a lamp catches it."""
+    tint = 1.0 + rng.normal(0.0, 0.04, 3)
+    base = float(np.exp(rng.uniform(np.log(0.03), np.log(0.22))))
+    fibres = _fibre_noise(rng, size, rng.uniform(3.0, 10.0)) * rng.uniform(0.1, 0.4)
+    weave = fourier_noise(rng, size, rng.uniform(0.2, 0.9)) * rng.uniform(0.03, 0.15)
+    folds = _wavy_bands(rng, size, 3, 2, (0.5, 2.5)) * rng.uniform(0.15, 0.5)
+    blotch = fourier_noise(rng, size, rng.uniform(2.5, 3.5)) * rng.uniform(0.05, 0.2)
+    shade = np.clip(1.0 + fibres + weave + folds + blotch, 0.05, None)
+    return np.clip(base * shade[..., None] * tint, 0.0, 1.0).astype(np.float32)

@@ -11,7 +11,7 @@ from pvamvs.synthetic.__main__ import main as synth_main
 from pvamvs.synthetic.composition import MIXES, compose_scene
 from pvamvs.synthetic.render import ViewLook, develop, random_look
 from pvamvs.synthetic.rigs import make_rig
-from pvamvs.synthetic.textures import MATERIALS, make_texture, plain_texture
+from pvamvs.synthetic.textures import MATERIALS, cloth_texture, make_texture, plain_texture, streaked_cloth_texture
 
 SIZE = (64, 48)
 
@@ -137,3 +137,27 @@ def test_backdrop_void_is_a_dark_grey_cloth_without_depth():
             spreads.append(np.percentile(grey[empty], 90) - np.percentile(grey[empty], 10))
     assert len(greys) >= 6  # 85% of the scenes
     assert 8 < np.median(greys) < 60 and np.median(spreads) > 5
+
+
+def test_backdrop_streaked_is_the_backdrop_with_a_streaked_cloth():
+    """The backdrop mix's rigs; the void (still without depth) is a cloth whose
+    gradients favour one direction (the pile's streaks, structure tensor), which the
+    plain backdrop cloth's do not."""
+    voids = 0
+    for seed in range(6):
+        dim = render_scene(seed, 2, SIZE, "ring", "backdrop", 48, camera="real")
+        streaked = render_scene(seed, 2, SIZE, "ring", "backdrop_streaked", 48, camera="real")
+        assert [c.extrinsic.tolist() for c in dim.cameras] == [c.extrinsic.tolist() for c in streaked.cameras]
+        if streaked.content.void:
+            voids += 1
+            assert all(0.05 < (depth == 0).mean() < 0.98 for depth in streaked.depths)
+    assert voids >= 3
+
+    def anisotropy(texture):
+        gy, gx = np.gradient(texture.mean(axis=-1))
+        lo, hi = np.linalg.eigvalsh([[np.mean(gx * gx), np.mean(gx * gy)], [np.mean(gx * gy), np.mean(gy * gy)]])
+        return hi / lo
+
+    for seed in range(4):
+        assert anisotropy(streaked_cloth_texture(np.random.default_rng(seed))) > 1.5
+        assert anisotropy(cloth_texture(np.random.default_rng(seed))) < 1.2
