@@ -20,12 +20,12 @@ import tempfile
 
 import numpy as np
 
+from pvamvs.core.progress import Progress
 from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.pipeline.demo import score
 from pvamvs.pipeline.fuse import fuse_result
-from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.pipeline.infer import InferOptions, infer_scene
-from pvamvs.core.progress import Progress
+from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene_loader import load_scene
 from pvamvs.synthetic.generate import generate_scene
 

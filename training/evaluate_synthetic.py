@@ -19,12 +19,12 @@ import time
 import numpy as np
 import torch
 
+from pvamvs.core.mvsnet_files import read_pair_file
 from pvamvs.evaluation.pointcloud import cloud_metrics
 from pvamvs.fusion.filter_fuse import FusionOptions, fuse_depth_maps
 from pvamvs.models.checkpoint import load_checkpoint
 from pvamvs.models.datasets import SyntheticDataset, read_list
-from pvamvs.models.train import network_inputs, summarise, depth_errors
-from pvamvs.core.mvsnet_files import read_pair_file
+from pvamvs.models.train import depth_errors, network_inputs, summarise
 from pvamvs.synthetic import gt_points, median_scene_depth, read_scene_depths
 
 
