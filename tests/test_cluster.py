@@ -219,6 +219,18 @@ def _default_sigint():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+def _view_workers(cluster: str) -> list[int]:
+    """The cluster's actor processes (Ray titles them ``ray::ViewWorker``)."""
+    alive = []
+    for pid in processes_of(cluster):
+        try:
+            if Path(f"/proc/{pid}/cmdline").read_bytes().startswith(b"ray::ViewWorker"):
+                alive.append(pid)
+        except OSError:
+            pass
+    return alive
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_interrupted_driver_leaves_complete_files_and_resumes(data, tmp_path, head_and_worker, sig):
     out = tmp_path / "out"
@@ -237,7 +249,12 @@ def test_interrupted_driver_leaves_complete_files_and_resumes(data, tmp_path, he
         assert not partials(out)  # running views finished or were removed
     else:
         assert proc.returncode == -signal.SIGKILL
-        time.sleep(3)  # the cluster kills the dead driver's workers
+        # the cluster kills the dead driver's workers: count the views once they are gone
+        cluster = os.path.dirname(head_and_worker[1])
+        deadline = time.time() + 120
+        while time.time() < deadline and _view_workers(cluster):
+            time.sleep(0.2)
+        assert not _view_workers(cluster), "the dead driver's workers are still running"
     complete = records()
     again = run_cmd(*cmd, timeout=600)
     resumed = sum(int(line.split(" resumed")[0].split(", ")[-1]) for line in again.stderr.splitlines() if " resumed from" in line)
