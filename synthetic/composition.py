@@ -66,6 +66,8 @@ MIXES["studio"] = dataclasses.replace(MIXES["plaster"], name="studio", dark_prob
 MIXES["backdrop"] = dataclasses.replace(MIXES["studio"], name="backdrop", dark_prob=0.15, void_look="cloth")
 # the backdrop's rigs (same seeds) with the cloth's pile streaked
 MIXES["backdrop_streaked"] = dataclasses.replace(MIXES["backdrop"], name="backdrop_streaked", void_look="streaked_cloth")
+# how a mix's void_look draws the void's texture
+VOID_LOOKS = {"black": void_texture, "cloth": cloth_texture, "streaked_cloth": streaked_cloth_texture}
 # Weakly textured materials of the plain objects and their odds.
 MATERIAL_ODDS = (("plaster", 0.5), ("paint", 0.3), ("plastic", 0.2))
 
@@ -142,8 +144,7 @@ def compose_scene(rng: np.random.Generator, rig: Rig, mix: ObjectMix) -> SceneCo
 
     def background_texture(world_per_tile: float) -> int:
         if void:
-            look = {"cloth": cloth_texture, "streaked_cloth": streaked_cloth_texture}.get(mix.void_look, void_texture)
-            return add_texture(world_per_tile, look(rng))
+            return add_texture(world_per_tile, VOID_LOOKS[mix.void_look](rng))
         return add_texture(world_per_tile, dark_texture(rng) if dark else None)
 
     r = rig.region_radius

@@ -19,16 +19,26 @@ REMAP_ROW = 4096
 KINDS = ("noise", "stripes", "checker", "marble", "spots", "cells")
 
 
-def fourier_noise(rng: np.random.Generator, size: int, beta: float, low_cut: float = 1.0) -> np.ndarray:
-    """Periodic 1/f^beta noise [size,size], normalised to zero mean, unit std."""
-    fy = np.fft.fftfreq(size)[:, None] * size
-    fx = np.fft.rfftfreq(size)[None, :] * size
-    f = np.sqrt(fx * fx + fy * fy)
-    amp = np.where(f >= low_cut, np.maximum(f, 1e-9) ** (-beta / 2.0), 0.0)
+def _frequencies(size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (fx, fy) grid of a [size, size] real FFT (rfft2 layout), in cycles per tile."""
+    return np.fft.rfftfreq(size)[None, :] * size, np.fft.fftfreq(size)[:, None] * size
+
+
+def _noise_with_spectrum(rng: np.random.Generator, amp: np.ndarray, size: int) -> np.ndarray:
+    """Random phases under the amplitude spectrum ``amp`` (rfft2 layout): periodic
+    noise [size, size], normalised to zero mean, unit std."""
     spec = amp * (rng.standard_normal(amp.shape) + 1j * rng.standard_normal(amp.shape))
     n = np.fft.irfft2(spec, s=(size, size))
     n -= n.mean()
     return (n / (n.std() + 1e-12)).astype(np.float32)
+
+
+def fourier_noise(rng: np.random.Generator, size: int, beta: float, low_cut: float = 1.0) -> np.ndarray:
+    """Periodic 1/f^beta noise [size,size], normalised to zero mean, unit std."""
+    fx, fy = _frequencies(size)
+    f = np.sqrt(fx * fx + fy * fy)
+    amp = np.where(f >= low_cut, np.maximum(f, 1e-9) ** (-beta / 2.0), 0.0)
+    return _noise_with_spectrum(rng, amp, size)
 
 
 def _palette(rng: np.random.Generator, k: int) -> np.ndarray:
@@ -248,17 +258,13 @@ def cloth_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndar
 def _fibre_noise(rng: np.random.Generator, size: int, stretch: float) -> np.ndarray:
     """Periodic noise stretched ``stretch`` times along a random direction (the
     streaks of a cloth's pile), zero mean, unit std."""
-    fy = np.fft.fftfreq(size)[:, None] * size
-    fx = np.fft.rfftfreq(size)[None, :] * size
+    fx, fy = _frequencies(size)
     th = rng.uniform(0, np.pi)
     u = fx * np.cos(th) + fy * np.sin(th)
     v = -fx * np.sin(th) + fy * np.cos(th)
     f = np.sqrt((u * stretch) ** 2 + (v / stretch) ** 2)
     amp = np.where(np.hypot(fx, fy) >= 1, np.maximum(f, 1e-9) ** (-rng.uniform(0.6, 1.4) / 2), 0.0)
-    spec = amp * (rng.standard_normal(amp.shape) + 1j * rng.standard_normal(amp.shape))
-    n = np.fft.irfft2(spec, s=(size, size))
-    n -= n.mean()
-    return (n / (n.std() + 1e-12)).astype(np.float32)
+    return _noise_with_spectrum(rng, amp, size)
 
 
 def streaked_cloth_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndarray:
