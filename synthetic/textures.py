@@ -248,10 +248,16 @@ def cloth_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndar
     to the grey of a black velvet under a lamp."""
     tint = 1.0 + rng.normal(0.0, 0.04, 3)
     base = rng.uniform(0.03, 0.16)
-    weave = fourier_noise(rng, size, rng.uniform(0.2, 0.9)) * rng.uniform(0.06, 0.25)
+    return _shaded_cloth(rng, size, tint, base, 0.0, (0.06, 0.25))
+
+
+def _shaded_cloth(rng: np.random.Generator, size: int, tint: np.ndarray, base: float, pile: np.ndarray | float, weave_amp: tuple[float, float]) -> np.ndarray:
+    """The cloths' common part: ``base`` grey times a shading of ``pile`` (0 or a
+    field), a weave of amplitude ``weave_amp``, folds and blotches, tinted."""
+    weave = fourier_noise(rng, size, rng.uniform(0.2, 0.9)) * rng.uniform(*weave_amp)
     folds = _wavy_bands(rng, size, 3, 2, (0.5, 2.5)) * rng.uniform(0.15, 0.5)
     blotch = fourier_noise(rng, size, rng.uniform(2.5, 3.5)) * rng.uniform(0.05, 0.2)
-    shade = np.clip(1.0 + weave + folds + blotch, 0.05, None)
+    shade = np.clip(1.0 + pile + weave + folds + blotch, 0.05, None)
     return np.clip(base * shade[..., None] * tint, 0.0, 1.0).astype(np.float32)
 
 
@@ -275,8 +281,4 @@ def streaked_cloth_texture(rng: np.random.Generator, size: int = TEXTURE_SIZE) -
     tint = 1.0 + rng.normal(0.0, 0.04, 3)
     base = float(np.exp(rng.uniform(np.log(0.03), np.log(0.22))))
     fibres = _fibre_noise(rng, size, rng.uniform(3.0, 10.0)) * rng.uniform(0.1, 0.4)
-    weave = fourier_noise(rng, size, rng.uniform(0.2, 0.9)) * rng.uniform(0.03, 0.15)
-    folds = _wavy_bands(rng, size, 3, 2, (0.5, 2.5)) * rng.uniform(0.15, 0.5)
-    blotch = fourier_noise(rng, size, rng.uniform(2.5, 3.5)) * rng.uniform(0.05, 0.2)
-    shade = np.clip(1.0 + fibres + weave + folds + blotch, 0.05, None)
-    return np.clip(base * shade[..., None] * tint, 0.0, 1.0).astype(np.float32)
+    return _shaded_cloth(rng, size, tint, base, fibres, (0.03, 0.15))
