@@ -162,15 +162,19 @@ class MVSDataset(Dataset):
     def __len__(self) -> int:
         return len(self.specs)
 
-    def _depth_values(self, cam: Camera, path: str) -> tuple[np.ndarray, float, float]:
+    def _depth_values(self, cam: Camera, path: str, depth_num: int) -> tuple[np.ndarray, float, float]:
         if cam.depth_min is None or cam.depth_interval is None:
             raise InputError(path, "cam file has no depth line (needed for the hypotheses)")
         d_file = cam.depth_num or self.default_depth_num
         dmin = cam.depth_min
         dmax = dmin + d_file * cam.depth_interval * self.interval_scale
-        return depth_hypotheses(cam, self.depth_num, self.depth_sampling, depth_range=(dmin, dmax)), dmin, dmax
+        return depth_hypotheses(cam, depth_num, self.depth_sampling, depth_range=(dmin, dmax)), dmin, dmax
 
     def __getitem__(self, index: int) -> dict:
+        return self.sample(index, self.depth_num)
+
+    def sample(self, index: int, depth_num: int) -> dict:
+        """Sample ``index`` with ``depth_num`` hypotheses over its cam file's range."""
         spec = self.specs[index]
         rng = np.random.default_rng([self.seed, self.epoch, index])
         aug = self.augment or NO_AUGMENT
@@ -215,7 +219,7 @@ class MVSDataset(Dataset):
                 im = jitter_colour(im, aug, rng)
             out_imgs.append(np.ascontiguousarray(im.transpose(2, 0, 1)))
             proj.append(cam.cropped(x0, y0).scaled(1.0 / STRIDE).projection())
-        depth_values, dmin, dmax = self._depth_values(cams[0], spec.cams[0])
+        depth_values, dmin, dmax = self._depth_values(cams[0], spec.cams[0], depth_num)
         depth = np.ascontiguousarray(depth[qy, qx], dtype=np.float32)
         # Ground truth outside the cam file's range cannot be estimated: no loss there.
         valid = valid[qy, qx] & np.isfinite(depth) & (depth >= dmin) & (depth <= dmax)

@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 import torch.distributed as dist
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import DataLoader, Dataset, Subset
 
 from pvamvs.core.cli_support import add_debug_flag, nonneg_float, positive, run_cli
 from pvamvs.core.errors import InputError
@@ -56,6 +56,11 @@ class TrainOptions:
     arch: str = "vamvsnet"
     views: int = 3
     depths: int = 48
+    # Plane counts drawn per training batch (empty: ``depths``). Over one cam file's
+    # range, fewer planes lie further apart in pixels: small synthetic renders at
+    # D=192 move a source pixel 0.04 px per plane at 1/4 scale, a real 640x480 capture
+    # 0.15-0.45 px, and a model trained only at the former is unsure at the latter.
+    train_depths: tuple[int, ...] = ()
     depth_sampling: str = "inverse"
     gate_norm: str = "bn"
     size: tuple[int, int] | None = (160, 128)
@@ -159,6 +164,29 @@ def epoch_order(n: int, seed: int, epoch: int, d: Dist) -> list[int]:
     perm = np.random.default_rng([seed, 7919, epoch]).permutation(n)
     per_rank = n // d.world  # equal shares so every rank runs the same number of steps
     return perm[d.rank * per_rank : (d.rank + 1) * per_rank].tolist()
+
+
+def batch_plane_counts(opts: TrainOptions, epoch: int, steps: int) -> list[int]:
+    """D of each batch of an epoch: drawn from ``train_depths``, a function of (seed, epoch)."""
+    if not opts.train_depths:
+        return [opts.depths] * steps
+    rng = np.random.default_rng([opts.seed, 104729, epoch])
+    return [int(v) for v in rng.choice(np.asarray(opts.train_depths), size=steps)]
+
+
+class EpochSamples(Dataset):
+    """The epoch's samples in order, each with the plane count of its batch."""
+
+    def __init__(self, data, order: list[int], counts: list[int], batch_size: int, first_step: int):
+        self.data, self.order, self.counts = data, order, counts
+        self.batch_size, self.first_step = batch_size, first_step
+
+    def __len__(self) -> int:
+        return len(self.order) - self.first_step * self.batch_size
+
+    def __getitem__(self, k: int) -> dict:
+        k += self.first_step * self.batch_size
+        return self.data.sample(self.order[k], self.counts[k // self.batch_size])
 
 
 def to_device(batch: dict, device: torch.device) -> dict:
@@ -359,7 +387,8 @@ def _train(opts: TrainOptions, d: Dist, device: torch.device, log: RunLog) -> li
     if steps == 0:
         raise InputError(opts.train_data, f"too few samples ({len(train_set)}) for batch size {opts.batch_size} on {d.world} process(es)")
     if d.main and ckpt is None:
-        log.line(f"{PROG}: {config.arch} N={config.views} D={config.depths[0]} {config.depth_sampling}, crop {opts.size}, "
+        planes = f"D={config.depths[0]}" + (f" (training D from {','.join(map(str, opts.train_depths))})" if opts.train_depths else "")
+        log.line(f"{PROG}: {config.arch} N={config.views} {planes} {config.depth_sampling}, crop {opts.size}, "
                  f"{len(train_set)} training samples ({steps} steps/epoch x {d.world} process(es)), "
                  f"{len(val_set) if val_set is not None else 0} validation samples, device {device}")
         log.record(kind="options", **_options_dict(opts))
@@ -371,8 +400,8 @@ def _train(opts: TrainOptions, d: Dist, device: torch.device, log: RunLog) -> li
         train_set.set_epoch(epoch)
         order = epoch_order(len(train_set), opts.seed, epoch, d)[: steps * opts.batch_size]
         first = start_step if epoch == start_epoch else 0
-        subset = Subset(train_set, order[first * opts.batch_size :])
-        loader = DataLoader(subset, batch_size=opts.batch_size, shuffle=False, num_workers=opts.workers, drop_last=True)
+        samples = EpochSamples(train_set, order, batch_plane_counts(opts, epoch, steps), opts.batch_size, first)
+        loader = DataLoader(samples, batch_size=opts.batch_size, shuffle=False, num_workers=opts.workers, drop_last=True)
         lr = lr_at(opts, epoch)
         for g in optimizer.param_groups:
             g["lr"] = lr
@@ -394,7 +423,7 @@ def _train(opts: TrainOptions, d: Dist, device: torch.device, log: RunLog) -> li
             optimizer.step()
             global_step += 1
             value = float(loss.detach())
-            rec = {"kind": "step", "epoch": epoch, "step": i, "global_step": global_step, "loss": value, "lr": lr}
+            rec = {"kind": "step", "epoch": epoch, "step": i, "global_step": global_step, "loss": value, "lr": lr, "planes": int(batch["depth_values"].shape[1])}
             history.append(rec)
             log.record(**rec)
             running += value
@@ -449,6 +478,16 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _plane_counts(text: str) -> tuple[int, ...]:
+    try:
+        counts = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"plane counts must be integers separated by commas, e.g. 32,48,192, got {text!r}") from None
+    if any(c <= 0 or c % 8 for c in counts):
+        raise argparse.ArgumentTypeError(f"plane counts must be positive multiples of 8, got {text!r}")
+    return counts
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[1].strip(), formatter_class=argparse.RawDescriptionHelpFormatter)
     g = p.add_argument_group("data")
@@ -466,6 +505,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--arch", choices=ARCHS, default="vamvsnet")
     g.add_argument("--views", type=int, default=3, help="N, reference included (default 3)")
     g.add_argument("--depths", type=int, default=48, help="D, depth planes (default 48)")
+    g.add_argument("--train-depths", type=_plane_counts, default=(), help="comma list of plane counts, one drawn per training batch (validation and the checkpoint keep --depths): "
+                   "fewer planes over the same range lie further apart in pixels, as a real capture's do at D=192 (default: --depths)")
     g.add_argument("--depth-sampling", choices=("linear", "inverse"), default="inverse")
     g.add_argument("--gate-norm", choices=("bn", "gn"), default="bn", help="released gate's norm (vamvsnet)")
     g = p.add_argument_group("schedule")

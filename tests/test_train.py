@@ -82,6 +82,29 @@ def test_init_starts_from_weights_at_another_n_and_d(data, tmp_path):
     assert any(not torch.allclose(other[k], v) for k, v in trained.items() if v.is_floating_point())
 
 
+def test_training_plane_counts_are_drawn_per_batch_and_resume_the_same(data, tmp_path):
+    opts = {**TINY, "train_depths": (8, 16), "epochs": 2, "steps_per_epoch": 6, "batch_size": 1}
+    run = tmp_path / "mixed"
+    train(TrainOptions(train_data=data, out_dir=str(run), **opts))
+    steps = [r for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines()) if r["kind"] == "step"]
+    planes = [r["planes"] for r in steps]
+    assert len(planes) == 12 and set(planes) == {8, 16}  # both drawn over 12 batches (p = 2 * 0.5**12 otherwise)
+    assert read_checkpoint(run / "latest.ckpt")["config"]["depths"] == [8]  # the model's D stays --depths
+    assert "training D from 8,16" in (run / "train.log").read_text()
+    # Stopped mid-epoch and resumed: the same counts and the same losses.
+    split = tmp_path / "split"
+    train(TrainOptions(train_data=data, out_dir=str(split), max_steps=8, **opts))
+    train(TrainOptions(train_data=data, out_dir=str(split), resume="auto", **opts))
+    again = [r for r in map(json.loads, (split / "metrics.jsonl").read_text().splitlines()) if r["kind"] == "step"]
+    assert [r["planes"] for r in again] == planes and [r["loss"] for r in again] == [r["loss"] for r in steps]
+
+
+def test_training_plane_counts_must_be_multiples_of_8(data, tmp_path):
+    for bad in ("8,12", "8,x", "0"):
+        with pytest.raises(SystemExit):
+            main(["--train-data", data, "-o", str(tmp_path / "o"), "--train-depths", bad])
+
+
 def test_loss_goes_down_when_overfitting_one_sample(data, tmp_path):
     run = tmp_path / "fit"
     # One scene's 3 samples, 10 epochs: 30 steps. Over seeds 0-7 the ratio below

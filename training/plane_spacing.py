@@ -1,0 +1,87 @@
+"""How far apart a scene's depth planes lie in its source images, in feature pixels.
+
+    python training/plane_spacing.py SCENE [SCENE ...] [--bbox X0 Y0 Z0 X1 Y1 Z1] [--depths 192]
+
+For each reference view and its first N-1 sources (pair.txt order), a 5x5 grid of
+the reference's pixels is cast to every depth hypothesis (D planes over the scene's
+range, sampled as pva-infer samples them) and projected into the source; the step between two
+consecutive planes is measured at the network's 1/4 scale. One line per scene
+(median and 10th-90th percentiles over all steps), and the pool when several are
+given. The network sees this spacing along its cost volume's depth axis, so a model
+is trained for the spacings of the scenes it is trained on: 192x160 synthetic
+renders at D=192 lie near 0.04 px per plane, a real 640x480 ring near 0.27.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from pvamvs.cli.scene_args import add_scene_flags, load_scene_from_args
+from pvamvs.core.cli_support import add_debug_flag, positive, run_cli
+from pvamvs.core.hypotheses import depth_hypotheses
+from pvamvs.core.images import image_size
+
+PROG = "plane_spacing.py"
+FEATURE_STRIDE = 4
+
+
+def plane_steps(scene, depths: int, sampling: str, views: int, interval_scale: float = 1.0) -> np.ndarray:
+    """Source-pixel steps between consecutive planes at 1/4 scale, pooled over views."""
+    steps = []
+    for ref in scene.reference_ids():
+        cam = scene.views[ref].camera
+        w, h = cam.size or image_size(scene.views[ref].image_path)
+        u, v = np.meshgrid(np.linspace(0.1, 0.9, 5) * w, np.linspace(0.1, 0.9, 5) * h)
+        rays = np.linalg.inv(cam.K) @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)])
+        z = depth_hypotheses(cam, depths, sampling, interval_scale).astype(np.float64)  # as pva-infer samples them
+        # World points [D, 3, P] of every grid ray at every plane.
+        world = np.einsum("ij,djp->dip", cam.R.T, z[:, None, None] * rays[None] - cam.t[None, :, None])
+        for src in scene.pairs.get(ref, [])[: views - 1]:
+            s = scene.views[src].camera
+            p = np.einsum("ij,djp->dip", s.K @ s.R, world) + (s.K @ s.t)[None, :, None]
+            front = p[:, 2] > 1e-9
+            xy = p[:, :2] / np.where(front, p[:, 2], 1.0)[:, None]
+            step = np.linalg.norm(np.diff(xy, axis=0), axis=1) / FEATURE_STRIDE
+            steps.append(step[front[1:] & front[:-1]])
+    return np.concatenate(steps) if steps else np.zeros(0)
+
+
+def describe(name: str, steps: np.ndarray, depths: int, sampling: str) -> str:
+    if steps.size == 0:
+        return f"{name}: no reference view with a source in front of it"
+    p10, p50, p90 = np.percentile(steps, [10, 50, 90])
+    return f"{name}: D={depths} {sampling}: {p50:.3g} px per plane at 1/4 scale (10th-90th percentiles {p10:.3g}-{p90:.3g})"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[1].strip())
+    p.add_argument("scenes", nargs="+", metavar="SCENE", help="scene folders (any layout pva-infer reads)")
+    add_scene_flags(p)
+    p.add_argument("--depths", type=positive(int), default=192, help="D, depth planes (default 192)")
+    p.add_argument("--depth-sampling", choices=("linear", "inverse"), default="inverse", help="hypothesis sampling, as pva-infer's (default inverse, the bundled model's)")
+    p.add_argument("--interval-scale", type=positive(float), default=1.0, help="MVSNet interval scale, as pva-infer's (default 1)")
+    p.add_argument("--views", type=positive(int), default=5, help="N: each reference and its first N-1 sources (default 5)")
+    add_debug_flag(p)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    pooled = []
+    for root in args.scenes:
+        args.scene = root
+        steps = plane_steps(load_scene_from_args(args), args.depths, args.depth_sampling, args.views, args.interval_scale)
+        print(describe(root, steps, args.depths, args.depth_sampling))
+        pooled.append(steps)
+    if len(pooled) > 1:
+        print(describe(f"{len(pooled)} scenes", np.concatenate(pooled), args.depths, args.depth_sampling))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(PROG, build_parser(), run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
