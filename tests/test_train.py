@@ -163,7 +163,7 @@ def test_confidence_off_surface_is_the_mean_confidence_where_ground_truth_is_mis
     conf = torch.tensor([[[0.9, 0.2], [0.6, 0.1]]], requires_grad=True)
     mask = torch.tensor([[[1.0, 0.0], [0.0, 1.0]]])
     loss = confidence_off_surface(conf, mask)
-    assert float(loss) == pytest.approx(0.4)
+    assert float(loss.detach()) == pytest.approx(0.4)
     loss.backward()
     # only the two pixels without ground truth are pushed (down, by gradient descent)
     np.testing.assert_allclose(conf.grad.numpy(), [[[0.0, 0.5], [0.5, 0.0]]])
