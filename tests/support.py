@@ -1,9 +1,11 @@
 """Helpers the tests import: the repository, the shared data and console scripts."""
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -25,3 +27,12 @@ def run_cmd(*args: str, check: bool = True, **kw) -> subprocess.CompletedProcess
     if check and proc.returncode != 0:
         raise AssertionError(f"{' '.join(args)} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
     return proc
+
+
+def training_tool(name: str) -> ModuleType:
+    """A script of training/ (not a package) loaded as a module, to call its main() in-process."""
+    spec = importlib.util.spec_from_file_location(name, REPO / "training" / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod

@@ -1,22 +1,16 @@
 """training/box_score.py: a fused cloud scored against a box, and where its outliers lie."""
 from __future__ import annotations
 
-import importlib.util
-import os
-
 import numpy as np
+from support import training_tool
 
 from pvamvs.core.ply import write_ply
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BOX = [0.0, 0.0, 0.0, 1.0, 1.0, 1.0]
 
 
 def _box_score():
-    spec = importlib.util.spec_from_file_location("box_score", os.path.join(ROOT, "training", "box_score.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return training_tool("box_score")
 
 
 def test_outliers_on_a_floor_are_counted_in_the_bottom_face_plane(tmp_path, capsys):

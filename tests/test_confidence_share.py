@@ -1,21 +1,14 @@
 """training/confidence_share.py: how sure a model is where its depth is right."""
 from __future__ import annotations
 
-import importlib.util
-import os
-
 import numpy as np
+from support import training_tool
 
 from pvamvs.core.pfm import write_pfm
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("confidence_share", os.path.join(ROOT, "training", "confidence_share.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return training_tool("confidence_share")
 
 
 def test_shares_are_counted_on_the_maps_grid(tmp_path, capsys):

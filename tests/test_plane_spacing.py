@@ -1,22 +1,16 @@
 """training/plane_spacing.py: the depth planes' spacing in the source images, in feature pixels."""
 from __future__ import annotations
 
-import importlib.util
-import os
 import re
 
 import pytest
+from support import training_tool
 
 from pvamvs.synthetic import generate_scenes
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("plane_spacing", os.path.join(ROOT, "training", "plane_spacing.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return training_tool("plane_spacing")
 
 
 def _median(tool, capsys, argv) -> float:

@@ -2,28 +2,22 @@
 pva-train's --bn-eval that fine-tuning such weights needs."""
 from __future__ import annotations
 
-import importlib.util
-import os
-
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
 pytest.importorskip("onnxruntime")
 
+from support import training_tool
+
 from pvamvs.export.onnx_export import export_onnx
 from pvamvs.models.config import ModelConfig
 from pvamvs.models.network import DepthNet
 from pvamvs.models.train import set_training
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("recover_from_onnx", os.path.join(ROOT, "training", "recover_from_onnx.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return training_tool("recover_from_onnx")
 
 
 def _random_model(seed: int) -> DepthNet:
