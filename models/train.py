@@ -57,9 +57,10 @@ class TrainOptions:
     views: int = 3
     depths: int = 48
     # Plane counts drawn per training batch (empty: ``depths``). Over one cam file's
-    # range, fewer planes lie further apart in pixels: small synthetic renders at
-    # D=192 move a source pixel 0.04 px per plane at 1/4 scale, a real 640x480 capture
-    # 0.15-0.45 px, and a model trained only at the former is unsure at the latter.
+    # range, fewer planes lie further apart in pixels: at D=192 a source pixel moves
+    # about 0.05 px per plane at 1/4 scale in the 192x160 training renders and 0.26 px
+    # in a real 640x480 ring (training/plane_spacing.py), and a model trained only at
+    # the former is unsure at the latter.
     train_depths: tuple[int, ...] = ()
     depth_sampling: str = "inverse"
     gate_norm: str = "bn"
