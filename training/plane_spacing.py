@@ -34,16 +34,14 @@ def plane_steps(scene, depths: int, sampling: str, views: int, interval_scale: f
         cam = scene.views[ref].camera
         w, h = cam.size or image_size(scene.views[ref].image_path)
         u, v = np.meshgrid(np.linspace(0.1, 0.9, 5) * w, np.linspace(0.1, 0.9, 5) * h)
-        rays = np.linalg.inv(cam.K) @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)])
+        grid = np.stack([u.ravel(), v.ravel()], axis=1)
         z = depth_hypotheses(cam, depths, sampling, interval_scale).astype(np.float64)  # as pva-infer samples them
-        # World points [D, 3, P] of every grid ray at every plane.
-        world = np.einsum("ij,djp->dip", cam.R.T, z[:, None, None] * rays[None] - cam.t[None, :, None])
+        # Every grid pixel at every plane, plane-major: [D * P, 3].
+        world = cam.unproject(np.tile(grid, (len(z), 1)), np.repeat(z, len(grid)))
         for src in scene.pairs.get(ref, [])[: views - 1]:
-            s = scene.views[src].camera
-            p = np.einsum("ij,djp->dip", s.K @ s.R, world) + (s.K @ s.t)[None, :, None]
-            front = p[:, 2] > 1e-9
-            xy = p[:, :2] / np.where(front, p[:, 2], 1.0)[:, None]
-            step = np.linalg.norm(np.diff(xy, axis=0), axis=1) / FEATURE_STRIDE
+            uv, depth = scene.views[src].camera.project(world)
+            uv, front = uv.reshape(len(z), len(grid), 2), (depth > 0).reshape(len(z), len(grid))
+            step = np.linalg.norm(np.diff(uv, axis=0), axis=2) / FEATURE_STRIDE
             steps.append(step[front[1:] & front[:-1]])
     return np.concatenate(steps) if steps else np.zeros(0)
 
