@@ -33,7 +33,7 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, Subset
 
-from pvamvs.core.cli_support import add_debug_flag, nonneg_float, positive, run_cli
+from pvamvs.core.cli_support import add_debug_flag, image_size, nonneg_float, positive, run_cli
 from pvamvs.core.errors import InputError
 from pvamvs.models.checkpoint import read_checkpoint, save_checkpoint
 from pvamvs.models.config import ARCHS, DEFAULT_COST_SIGN, ModelConfig
@@ -469,16 +469,6 @@ def _save(opts, model, optimizer, epoch, state, epoch_file: bool, val: dict | No
 # ---------------------------------------------------------------- command line
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 160x128, got {text!r}") from None
-    if w <= 0 or h <= 0 or w % 32 or h % 32:
-        raise argparse.ArgumentTypeError(f"size must be positive multiples of 32, got {w}x{h}")
-    return w, h
-
-
 def _plane_counts(text: str) -> tuple[int, ...]:
     try:
         counts = tuple(int(v) for v in text.split(","))
@@ -497,8 +487,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--val-data", help="validation root (same format)")
     g.add_argument("--val-list", help="validation list file (synthetic default <root>/val.txt)")
     g.add_argument("--format", dest="data_format", choices=sorted(FORMATS), default="synthetic")
-    g.add_argument("--size", type=_size, default=(160, 128), help="training crop WxH, multiples of 32 (default 160x128)")
-    g.add_argument("--val-size", type=_size, default=None, help="validation crop (default: the whole image, cut to multiples of 32)")
+    g.add_argument("--size", type=image_size(minimum=32, multiple=32), default=(160, 128), help="training crop WxH, multiples of 32 (default 160x128)")
+    g.add_argument("--val-size", type=image_size(minimum=32, multiple=32), default=None, help="validation crop (default: the whole image, cut to multiples of 32)")
     g.add_argument("--interval-scale", type=positive(float), default=1.0, help="scale of the cam files' depth interval (MVSNet uses 1.06 on DTU)")
     g.add_argument("--no-augment", dest="augment", action="store_false", help="no colour jitter or random crops")
     g.add_argument("--val-samples", type=positive(int), help="score this many evenly spread validation samples")

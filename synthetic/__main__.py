@@ -15,7 +15,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from pvamvs.core.cli_support import add_debug_flag, run_cli
+from pvamvs.core.cli_support import add_debug_flag, image_size, run_cli
 from pvamvs.synthetic.composition import MIXES
 from pvamvs.synthetic.generate import generate_dtu_layout, generate_scene, generate_scenes
 from pvamvs.synthetic.ground_truth import gt_points, median_scene_depth, read_scene_depths
@@ -23,16 +23,6 @@ from pvamvs.synthetic.render import CAMERAS
 from pvamvs.synthetic.rigs import RIGS
 
 PROG = "pva-synth"
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 320x256, got {text!r}") from None
-    if w < 8 or h < 8:
-        raise argparse.ArgumentTypeError(f"size {w}x{h} is too small")
-    return w, h
 
 
 def _seeds(text: str) -> list[int]:
@@ -48,7 +38,7 @@ def _seeds(text: str) -> list[int]:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views", type=int, default=10)
-    p.add_argument("--size", type=_size, default=(320, 256), help="WxH (default 320x256)")
+    p.add_argument("--size", type=image_size(minimum=8), default=(320, 256), help="WxH (default 320x256)")
     p.add_argument("--mix", choices=sorted(MIXES), default="train")
     p.add_argument("--depth-num", type=int, default=48, help="intervals in the cam files' depth line")
     p.add_argument("--heterogeneity", type=float, default=1.0, help="per-view lighting/exposure change, 0 = none")

@@ -20,6 +20,7 @@ import tempfile
 
 import numpy as np
 
+from pvamvs.core.cli_support import image_size
 from pvamvs.core.progress import Progress
 from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.pipeline.demo import score
@@ -32,23 +33,13 @@ from pvamvs.synthetic.generate import generate_scene
 TUNING = "100103:demo:arc,100104:demo:arc,100105:demo:arc,100113:holdout:walk,100114:holdout:walk,100115:holdout:arc"
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 640x512, got {text!r}") from None
-    if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
-    return w, h
-
-
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("onnx")
     p.add_argument("--cases", default=TUNING, help=f"seed:mix:rig[:camera], comma-separated (default {TUNING})")
     p.add_argument("--scenes", help="comma list of scene folders already generated (e.g. by training/generate_real.sh), scored instead of --cases")
     p.add_argument("--confs", default="0.9,0.8,0.7,0.6,0.5,0.4,0.3")
-    p.add_argument("--size", type=_size, default=(320, 256), help="WxH of the --cases scenes (default 320x256, pva-demo's); a real capture's planes lie further apart in pixels than a small render's (training/plane_spacing.py)")
+    p.add_argument("--size", type=image_size(), default=(320, 256), help="WxH of the --cases scenes (default 320x256, pva-demo's); a real capture's planes lie further apart in pixels than a small render's (training/plane_spacing.py)")
     p.add_argument("--slack", type=float, default=0.002)
     p.add_argument("--threads", type=int, default=0)
     args = p.parse_args()
