@@ -21,8 +21,7 @@ from pvamvs.pipeline.options import DemoOptions, InferOptions, ReconstructOption
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pva-demo", description="Reconstruct a generated scene with the bundled model and score it.")
     p.add_argument("-o", "--output", default="pva-demo", help="output folder (default ./pva-demo)")
-    add_option_flags(p, DemoOptions, ["seed", "views"])
-    p.add_argument("--size", default="320x256", help="image size WxH (default 320x256)")
+    add_option_flags(p, DemoOptions, ["seed", "views", "size"])
     add_option_flags(p, DemoOptions, ["mix", "rig"])
     add_option_flags(p, InferOptions, ["levels"])
     p.add_argument("--onnx", help="model to use instead of the bundled one")
@@ -31,14 +30,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_option_flags(p, DemoOptions, ["overwrite"])
     add_debug_flag(p)
     return p
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise InputError(None, f"--size takes WxH, e.g. 320x256, got {text!r}") from None
-    return w, h
 
 
 def say(text: str) -> None:
@@ -51,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from pvamvs.runtime.onnx_model import DepthModel
 
     try:
-        demo = options_from_args(DemoOptions, args, size=_size(args.size), report=not args.no_report)
+        demo = options_from_args(DemoOptions, args, report=not args.no_report)
         options = ReconstructOptions(infer=InferOptions(levels=args.levels), conf=args.conf, threads=args.threads)
     except ValueError as e:
         raise InputError(None, str(e)) from None

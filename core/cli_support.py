@@ -12,6 +12,7 @@ import sys
 from typing import Callable, Sequence
 
 from pvamvs.core.errors import InputError
+from pvamvs.core.options import SizeRule
 
 EXIT_BAD_INPUT = 2
 
@@ -40,19 +41,7 @@ def positive(kind: type = float) -> Callable[[str], float | int]:
 
 def image_size(minimum: int = 1, multiple: int = 1) -> Callable[[str], tuple[int, int]]:
     """argparse ``type=``: ``WxH`` with both sides >= ``minimum`` and multiples of ``multiple``."""
-
-    def parse(text: str) -> tuple[int, int]:
-        try:
-            w, h = (int(v) for v in text.lower().split("x"))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 320x256, got {text!r}") from None
-        if w < minimum or h < minimum:
-            raise argparse.ArgumentTypeError(f"size {w}x{h} is too small (sides >= {minimum})")
-        if w % multiple or h % multiple:
-            raise argparse.ArgumentTypeError(f"size must be multiples of {multiple}, got {w}x{h}")
-        return w, h
-
-    return parse
+    return SizeRule(minimum, multiple).parse
 
 
 def nonneg_int(text: str) -> int:

@@ -60,6 +60,76 @@ class Rule:
         return value
 
 
+@dataclass(frozen=True)
+class SizeRule:
+    """An image size ``(W, H)``, written ``WxH``: both sides >= ``minimum`` and
+    multiples of ``multiple``. ``None`` is allowed where the default is None."""
+
+    minimum: int = 1
+    multiple: int = 1
+
+    def _problem(self, w: int, h: int) -> str | None:
+        if w < self.minimum or h < self.minimum:
+            return f"size {w}x{h} is too small (sides >= {self.minimum})"
+        if w % self.multiple or h % self.multiple:
+            return f"size must be multiples of {self.multiple}, got {w}x{h}"
+        return None
+
+    def check(self, name: str, value: Any) -> None:
+        if value is None:
+            return
+        if not isinstance(value, (tuple, list)) or len(value) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            raise ValueError(f"{name} must be a (width, height) pair of integers, got {value!r}")
+        problem = self._problem(*value)
+        if problem:
+            raise ValueError(f"{name}: {problem}")
+
+    def parse(self, text: str) -> tuple[int, int]:
+        try:
+            w, h = (int(v) for v in text.lower().split("x"))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 320x256, got {text!r}") from None
+        problem = self._problem(w, h)
+        if problem:
+            raise argparse.ArgumentTypeError(problem)
+        return w, h
+
+    def format(self, value: Any) -> str:
+        return f"{value[0]}x{value[1]}"
+
+
+@dataclass(frozen=True)
+class CountsRule:
+    """A tuple of positive integers, each a multiple of ``multiple``, written ``32,64,192``."""
+
+    multiple: int = 1
+
+    def _problem(self, counts: tuple) -> str | None:
+        if any(c <= 0 or c % self.multiple for c in counts):
+            return f"must be positive multiples of {self.multiple}, got {','.join(map(str, counts))}"
+        return None
+
+    def check(self, name: str, value: Any) -> None:
+        if not isinstance(value, (tuple, list)) or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            raise ValueError(f"{name} must be a tuple of integers, got {value!r}")
+        problem = self._problem(tuple(value))
+        if problem:
+            raise ValueError(f"{name} {problem}")
+
+    def parse(self, text: str) -> tuple[int, ...]:
+        try:
+            counts = tuple(int(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be integers separated by commas, e.g. 32,64,192, got {text!r}") from None
+        problem = self._problem(counts)
+        if problem:
+            raise argparse.ArgumentTypeError(problem)
+        return counts
+
+    def format(self, value: Any) -> str:
+        return ",".join(map(str, value))
+
+
 FINITE = Rule(float)
 POSITIVE = Rule(float, 0.0, strict=True)
 NONNEG = Rule(float, 0.0)
@@ -67,13 +137,21 @@ NONNEG_INT = Rule(int, 0)
 POSITIVE_INT = Rule(int, 1)
 
 
-def option(default: Any, help: str, rule: Rule | None = None, *, flag: str | None = None, choices: Iterable[str] | None = None, cli: bool = True):
+def option(default: Any, help: str, rule: Any = None, *, flag: str | tuple[str, ...] | None = None, choices: Iterable[str] | None = None,
+           metavar: str | None = None, cli: bool = True):
     """A dataclass field with what a command needs to offer it as a flag.
 
-    ``flag`` defaults to ``--name-with-dashes``; a ``bool`` default of False makes a
-    switch; ``cli=False`` keeps the field library-only.
+    ``rule``: a :class:`Rule`, :class:`SizeRule` or :class:`CountsRule` (its
+    ``check`` validates the library's value, its ``parse`` the flag's text).
+    ``flag`` defaults to ``--name-with-dashes`` (a tuple gives aliases, e.g.
+    ``("-o", "--out")``); ``dataclasses.MISSING`` as the default makes the
+    field and its flag required; a ``bool`` default of False makes a switch,
+    True a ``--no-...`` switch that turns it off; ``cli=False`` keeps the field
+    library-only.
     """
-    meta = {"help": help, "rule": rule, "flag": flag, "choices": tuple(choices) if choices else None, "cli": cli}
+    meta = {"help": help, "rule": rule, "flag": flag, "choices": tuple(choices) if choices else None, "metavar": metavar, "cli": cli}
+    if default is dataclasses.MISSING:
+        return dataclasses.field(metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -89,8 +167,17 @@ def check_options(obj: Any) -> None:
             raise ValueError(f"{f.name} must be one of {', '.join(choices)}, got {value!r}")
 
 
+def flags_of(f: dataclasses.Field) -> tuple[str, ...]:
+    flag = f.metadata.get("flag")
+    if flag is None:
+        stem = f.name.replace("_", "-")
+        return (f"--no-{stem}",) if f.default is True else (f"--{stem}",)
+    return (flag,) if isinstance(flag, str) else tuple(flag)
+
+
 def flag_of(f: dataclasses.Field) -> str:
-    return f.metadata.get("flag") or "--" + f.name.replace("_", "-")
+    """The field's long flag (the last of its flags)."""
+    return flags_of(f)[-1]
 
 
 def option_fields(cls: type, names: Iterable[str] | None = None) -> list[dataclasses.Field]:
@@ -105,21 +192,26 @@ def add_option_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, 
     field's default and rule; ``help`` rewords a flag's help for one command."""
     for f in option_fields(cls, names):
         default = f.default
-        kw: dict[str, Any] = {"dest": f.name, "default": default}
+        kw: dict[str, Any] = {"dest": f.name}
         help_text = (help or {}).get(f.name, f.metadata["help"])
-        if isinstance(f.default, bool) and not f.default:
-            kw["action"] = "store_true"
+        if default is dataclasses.MISSING:
+            kw["required"] = True
         else:
-            rule: Rule | None = f.metadata["rule"]
+            kw["default"] = default
+        if isinstance(default, bool):
+            kw["action"] = "store_true" if not default else "store_false"
+        else:
+            rule = f.metadata["rule"]
             if rule is not None:
                 kw["type"] = rule.parse
             if f.metadata["choices"]:
                 kw["choices"] = f.metadata["choices"]
-            if default is not None and "default" not in help_text:
-                help_text += f" (default {default:g})" if isinstance(default, float) else f" (default {default})"
+            if default not in (None, dataclasses.MISSING) and "default" not in help_text:
+                shown = rule.format(default) if hasattr(rule, "format") else f"{default:g}" if isinstance(default, float) else str(default)
+                help_text += f" (default {shown})"
             if not f.metadata["choices"]:  # argparse then lists the choices in the usage
-                kw["metavar"] = flag_of(f).lstrip("-").upper().replace("-", "_")
-        parser.add_argument(flag_of(f), help=help_text, **kw)
+                kw["metavar"] = f.metadata.get("metavar") or flag_of(f).lstrip("-").upper().replace("-", "_")
+        parser.add_argument(*flags_of(f), help=help_text, **kw)
 
 
 def options_from_args(cls: type, args: argparse.Namespace, names: Iterable[str] | None = None, **fixed: Any) -> Any:

@@ -26,15 +26,17 @@ import json
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field
 
 import numpy as np
 import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, Subset
 
-from pvamvs.core.cli_support import add_debug_flag, image_size, nonneg_float, positive, run_cli
+from pvamvs.core.cli_support import add_debug_flag, run_cli
 from pvamvs.core.errors import InputError
+from pvamvs.core.options import NONNEG, NONNEG_INT, POSITIVE, POSITIVE_INT, CountsRule, Rule, SizeRule, add_option_flags, check_options, option
+from pvamvs.core.options import options_from_args as options_of
 from pvamvs.models.checkpoint import read_checkpoint, save_checkpoint
 from pvamvs.models.config import ARCHS, DEFAULT_COST_SIGN, ModelConfig
 from pvamvs.models.datasets import FORMATS, Augment
@@ -47,50 +49,69 @@ PROG = "pva-train"
 
 @dataclass
 class TrainOptions:
-    train_data: str
-    out_dir: str
-    data_format: str = "synthetic"
-    train_list: str | None = None
-    val_data: str | None = None
-    val_list: str | None = None
-    arch: str = "vamvsnet"
-    views: int = 3
-    depths: int = 48
-    # Plane counts drawn per training batch (empty: ``depths``). Over one cam file's
-    # range, fewer planes lie further apart in pixels: at D=192 a source pixel moves
-    # about 0.05 px per plane at 1/4 scale in the 192x160 training renders and 0.26 px
-    # in a real 640x480 ring (training/plane_spacing.py), and a model trained only at
-    # the former is unsure at the latter.
-    train_depths: tuple[int, ...] = ()
-    depth_sampling: str = "inverse"
-    gate_norm: str = "bn"
-    size: tuple[int, int] | None = (160, 128)
-    val_size: tuple[int, int] | None = None
-    epochs: int = 16
-    lr: float = 1e-3
-    lr_decay: float = 0.9
-    weight_decay: float = 0.0
-    batch_size: int = 1
-    steps_per_epoch: int | None = None
-    val_samples: int | None = None
-    seed: int = 0
-    workers: int = 0
-    device: str = "auto"
-    threads: int | None = None
-    interval_scale: float = 1.0
-    augment: bool = True
-    save_every: int | None = None
-    max_steps: int | None = None  # stop after this many steps in total (a time budget)
-    log_every: int = 20
-    resume: str | None = None
-    init: str | None = None  # start from these weights (fresh optimizer and schedule)
-    ce_weight: float = 0.0  # weight of plane_cross_entropy added to the paper's L1 (0: the paper's loss)
-    off_surface_weight: float = 0.0  # weight of confidence_off_surface added to the loss (0: the paper's loss)
-    on_surface_weight: float = 0.0  # weight of confidence_on_surface added to the loss (0: the paper's loss)
-    on_surface_scope: str = "all"  # "all": every sample; "void": only the samples with a void (confidence_on_surface's void_only)
-    bn_eval: bool = False  # BatchNorm layers use (and keep) their running statistics while training
-    keep_epochs: bool = True
+    """Everything a training run takes, declared once: ``pva-train`` builds its flags
+    from these fields (:mod:`pvamvs.core.options`), the library validates them."""
+
+    train_data: str = option(MISSING, "training root (a synthetic scenes folder, DTU or BlendedMVS root)")
+    out_dir: str = option(MISSING, "run folder: checkpoints, train.log, metrics.jsonl", flag=("-o", "--out"))
+    data_format: str = option("synthetic", "layout of the data folders", flag="--format", choices=sorted(FORMATS))
+    train_list: str | None = option(None, "list file (default: synthetic <root>/train.txt, DTU <root>/lists/train.txt, BlendedMVS <root>/training_list.txt)")
+    val_data: str | None = option(None, "validation root (same format)")
+    val_list: str | None = option(None, "validation list file (synthetic default <root>/val.txt)")
+    arch: str = option("vamvsnet", "network", choices=ARCHS)
+    views: int = option(3, "N, reference included", Rule(int, 2))
+    depths: int = option(48, "D, depth planes of validation and of the checkpoint", POSITIVE_INT)
+    # Over one cam file's range, fewer planes lie further apart in pixels: at D=192 a
+    # source pixel moves about 0.05 px per plane at 1/4 scale in the 192x160 training
+    # renders and 0.26 px in a real 640x480 ring (training/plane_spacing.py), and a
+    # model trained only at the former is unsure at the latter.
+    train_depths: tuple[int, ...] = option((), "comma list of plane counts, one drawn per training batch (validation and the checkpoint keep --depths): "
+                                           "fewer planes over the same range lie further apart in pixels, as a real capture's do at D=192 (default: --depths)",
+                                           CountsRule(8))
+    depth_sampling: str = option("inverse", "depth hypotheses evenly spaced in depth or in inverse depth", choices=("linear", "inverse"))
+    gate_norm: str = option("bn", "released gate's norm (vamvsnet)", choices=("bn", "gn"))
+    size: tuple[int, int] | None = option((160, 128), "training crop WxH, multiples of 32", SizeRule(32, 32))
+    val_size: tuple[int, int] | None = option(None, "validation crop (default: the whole image, cut to multiples of 32)", SizeRule(32, 32))
+    epochs: int = option(16, "epochs", POSITIVE_INT)
+    lr: float = option(1e-3, "learning rate of the first epoch", POSITIVE)
+    lr_decay: float = option(0.9, "lr factor per epoch", POSITIVE)
+    weight_decay: float = option(0.0, "Adam's weight decay", NONNEG)
+    batch_size: int = option(1, "samples per step", POSITIVE_INT)
+    steps_per_epoch: int | None = option(None, "cap the steps of an epoch", POSITIVE_INT)
+    val_samples: int | None = option(None, "score this many evenly spread validation samples", POSITIVE_INT)
+    seed: int = option(0, "seed of the data order, the crops and the augmentation", Rule(int))
+    workers: int = option(0, "DataLoader worker processes", NONNEG_INT)
+    device: str = option("auto", "auto, cpu, cuda")
+    threads: int | None = option(None, "torch CPU threads", POSITIVE_INT)
+    interval_scale: float = option(1.0, "scale of the cam files' depth interval (MVSNet uses 1.06 on DTU)", POSITIVE)
+    augment: bool = option(True, "no colour jitter or random crops")
+    save_every: int | None = option(None, "also write latest.ckpt every N steps", POSITIVE_INT)
+    max_steps: int | None = option(None, "stop after N steps in total (resumable; a time budget)", POSITIVE_INT)
+    log_every: int = option(20, "log a line every N steps", POSITIVE_INT)
+    resume: str | None = option(None, "checkpoint to continue from, or 'auto' for RUN_DIR/latest.ckpt if present")
+    init: str | None = option(None, "start from this checkpoint's weights (any N and D; new optimizer and schedule)", metavar="CKPT")
+    ce_weight: float = option(0.0, "add this times the cross-entropy of the probability volume at the ground-truth plane to the L1 loss (0: the paper's loss)", NONNEG)
+    off_surface_weight: float = option(0.0, "add this times the mean confidence on pixels without ground truth (a void behind the objects) to the loss "
+                                       "(0: the paper's loss)", NONNEG)
+    on_surface_weight: float = option(0.0, "add this times the mean of 1 - confidence on pixels whose depth is within 1%% of the ground truth to the loss, "
+                                      "so that the off-surface term does not lower the confidence on the objects too (0: the paper's loss)", NONNEG)
+    on_surface_scope: str = option("all", "where --on-surface-weight acts: all: every sample; void: only the samples that have pixels without ground truth, "
+                                   "the objects in front of a void", choices=("all", "void"))
+    bn_eval: bool = option(False, "keep BatchNorm layers in eval mode (running statistics, not updated): for --init weights recovered from an ONNX file")
+    keep_epochs: bool = option(True, "keep every epoch's model_%06d.ckpt besides latest.ckpt", cli=False)
     extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_options(self)
+
+
+FLAG_GROUPS = {
+    "data": ["train_data", "train_list", "val_data", "val_list", "data_format", "size", "val_size", "interval_scale", "augment", "val_samples"],
+    "model": ["arch", "views", "depths", "train_depths", "depth_sampling", "gate_norm"],
+    "schedule": ["epochs", "lr", "lr_decay", "weight_decay", "batch_size", "steps_per_epoch", "seed"],
+    "run": ["out_dir", "resume", "ce_weight", "off_surface_weight", "on_surface_weight", "on_surface_scope", "bn_eval", "init",
+            "save_every", "max_steps", "log_every", "workers", "device", "threads"],
+}
 
 
 # ---------------------------------------------------------------- distributed
@@ -469,67 +490,16 @@ def _save(opts, model, optimizer, epoch, state, epoch_file: bool, val: dict | No
 # ---------------------------------------------------------------- command line
 
 
-def _plane_counts(text: str) -> tuple[int, ...]:
-    try:
-        counts = tuple(int(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"plane counts must be integers separated by commas, e.g. 32,48,192, got {text!r}") from None
-    if any(c <= 0 or c % 8 for c in counts):
-        raise argparse.ArgumentTypeError(f"plane counts must be positive multiples of 8, got {text!r}")
-    return counts
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[1].strip(), formatter_class=argparse.RawDescriptionHelpFormatter)
-    g = p.add_argument_group("data")
-    g.add_argument("--train-data", required=True, help="training root (a synthetic scenes folder, DTU or BlendedMVS root)")
-    g.add_argument("--train-list", help="list file (default: synthetic <root>/train.txt, DTU <root>/lists/train.txt, BlendedMVS <root>/training_list.txt)")
-    g.add_argument("--val-data", help="validation root (same format)")
-    g.add_argument("--val-list", help="validation list file (synthetic default <root>/val.txt)")
-    g.add_argument("--format", dest="data_format", choices=sorted(FORMATS), default="synthetic")
-    g.add_argument("--size", type=image_size(minimum=32, multiple=32), default=(160, 128), help="training crop WxH, multiples of 32 (default 160x128)")
-    g.add_argument("--val-size", type=image_size(minimum=32, multiple=32), default=None, help="validation crop (default: the whole image, cut to multiples of 32)")
-    g.add_argument("--interval-scale", type=positive(float), default=1.0, help="scale of the cam files' depth interval (MVSNet uses 1.06 on DTU)")
-    g.add_argument("--no-augment", dest="augment", action="store_false", help="no colour jitter or random crops")
-    g.add_argument("--val-samples", type=positive(int), help="score this many evenly spread validation samples")
-    g = p.add_argument_group("model")
-    g.add_argument("--arch", choices=ARCHS, default="vamvsnet")
-    g.add_argument("--views", type=int, default=3, help="N, reference included (default 3)")
-    g.add_argument("--depths", type=int, default=48, help="D, depth planes (default 48)")
-    g.add_argument("--train-depths", type=_plane_counts, default=(), help="comma list of plane counts, one drawn per training batch (validation and the checkpoint keep --depths): "
-                   "fewer planes over the same range lie further apart in pixels, as a real capture's do at D=192 (default: --depths)")
-    g.add_argument("--depth-sampling", choices=("linear", "inverse"), default="inverse")
-    g.add_argument("--gate-norm", choices=("bn", "gn"), default="bn", help="released gate's norm (vamvsnet)")
-    g = p.add_argument_group("schedule")
-    g.add_argument("--epochs", type=positive(int), default=16)
-    g.add_argument("--lr", type=positive(float), default=1e-3)
-    g.add_argument("--lr-decay", type=positive(float), default=0.9, help="lr factor per epoch")
-    g.add_argument("--weight-decay", type=float, default=0.0)
-    g.add_argument("--batch-size", type=positive(int), default=1)
-    g.add_argument("--steps-per-epoch", type=positive(int), help="cap the steps of an epoch")
-    g.add_argument("--seed", type=int, default=0)
-    g = p.add_argument_group("run")
-    g.add_argument("-o", "--out", dest="out_dir", required=True, help="run folder: checkpoints, train.log, metrics.jsonl")
-    g.add_argument("--resume", help="checkpoint to continue from, or 'auto' for RUN_DIR/latest.ckpt if present")
-    g.add_argument("--ce-weight", type=nonneg_float, default=0.0, help="add this times the cross-entropy of the probability volume at the ground-truth plane to the L1 loss (default 0: the paper's loss)")
-    g.add_argument("--off-surface-weight", type=nonneg_float, default=0.0, help="add this times the mean confidence on pixels without ground truth (a void behind the objects) to the loss (default 0: the paper's loss)")
-    g.add_argument("--on-surface-weight", type=nonneg_float, default=0.0, help="add this times the mean of 1 - confidence on pixels whose depth is within 1%% of the ground truth to the loss, so that the off-surface term does not lower the confidence on the objects too (default 0: the paper's loss)")
-    g.add_argument("--on-surface-scope", choices=("all", "void"), default="all", help="where --on-surface-weight acts: all: every sample; void: only the samples that have pixels without ground truth, the objects in front of a void (default all)")
-    g.add_argument("--bn-eval", action="store_true", help="keep BatchNorm layers in eval mode (running statistics, not updated): for --init weights recovered from an ONNX file")
-    g.add_argument("--init", metavar="CKPT", help="start from this checkpoint's weights (any N and D; new optimizer and schedule)")
-    g.add_argument("--save-every", type=positive(int), help="also write latest.ckpt every N steps")
-    g.add_argument("--max-steps", type=positive(int), help="stop after N steps in total (resumable)")
-    g.add_argument("--log-every", type=positive(int), default=20)
-    g.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
-    g.add_argument("--device", default="auto", help="auto, cpu, cuda")
-    g.add_argument("--threads", type=positive(int), help="torch CPU threads")
+    for title, names in FLAG_GROUPS.items():
+        add_option_flags(p.add_argument_group(title), TrainOptions, names)
     add_debug_flag(p)
     return p
 
 
 def options_from_args(args: argparse.Namespace) -> TrainOptions:
-    fields = TrainOptions.__dataclass_fields__
-    return TrainOptions(**{k: v for k, v in vars(args).items() if k in fields})
+    return options_of(TrainOptions, args)
 
 
 def run(args: argparse.Namespace) -> int:

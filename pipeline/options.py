@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from pvamvs.core.cli_support import available_cpus
-from pvamvs.core.options import FINITE, NONNEG_INT, POSITIVE, POSITIVE_INT, Rule, check_options, option
+from pvamvs.core.options import FINITE, NONNEG_INT, POSITIVE, POSITIVE_INT, Rule, SizeRule, check_options, option
 from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.fusion.mmp import MMPOptions
 from pvamvs.synthetic.composition import MIXES
@@ -81,7 +81,7 @@ DEMO_SEED = 100100  # seeds >= 100000 are never used for training (training/READ
 class DemoOptions:
     seed: int = option(DEMO_SEED, f"scene seed (default {DEMO_SEED}; keep >= 100000)", Rule(int, 0))
     views: int = option(10, "views in the scene", Rule(int, 3))
-    size: tuple[int, int] = (320, 256)
+    size: tuple[int, int] = option((320, 256), "image size WxH", SizeRule(64))
     mix: str = option("demo", "object mix of the scene (none of them is seen in training at seeds >= 100000)", choices=sorted(MIXES))
     rig: str = option("arc", "camera rig: object-centred arc (DTU-like) or ring, or a walk-through", choices=RIGS)
     overwrite: bool = option(False, "replace an earlier demo in the output folder")
@@ -89,8 +89,6 @@ class DemoOptions:
 
     def __post_init__(self) -> None:
         check_options(self)
-        if min(self.size) < 64:
-            raise ValueError(f"size must be at least 64x64, got {self.size[0]}x{self.size[1]}")
 
 
 @dataclass

@@ -10,7 +10,18 @@ torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.1
 
 from pvamvs.models.checkpoint import load_checkpoint, read_checkpoint
 from pvamvs.models.losses import confidence_off_surface, confidence_on_surface, plane_cross_entropy
-from pvamvs.models.train import TrainOptions, build_dataset, depth_errors, lr_at, main, network_inputs, summarise, train
+from pvamvs.models.train import (
+    TrainOptions,
+    build_dataset,
+    build_parser,
+    depth_errors,
+    lr_at,
+    main,
+    network_inputs,
+    options_from_args,
+    summarise,
+    train,
+)
 from pvamvs.synthetic import generate_scenes
 
 # Tiny but real: 64x64 crops, D=8, N=3, two 3-view scenes (6 samples).
@@ -99,6 +110,15 @@ def test_training_plane_counts_are_drawn_per_batch_and_resume_the_same(data, tmp
     assert [r["planes"] for r in again] == planes and [r["loss"] for r in again] == [r["loss"] for r in steps]
 
 
+def test_pva_train_flags_are_the_train_options_fields(data, tmp_path):
+    args = build_parser().parse_args(["--train-data", data, "-o", str(tmp_path)])
+    assert options_from_args(args) == TrainOptions(train_data=data, out_dir=str(tmp_path))
+    args = build_parser().parse_args(["--train-data", data, "--out", str(tmp_path), "--train-depths", "32,64", "--size", "128x96", "--no-augment", "--init", "w.ckpt"])
+    assert options_from_args(args) == TrainOptions(train_data=data, out_dir=str(tmp_path), train_depths=(32, 64), size=(128, 96), augment=False, init="w.ckpt")
+    with pytest.raises(ValueError, match="lr"):
+        TrainOptions(train_data=data, out_dir=str(tmp_path), lr=0)
+
+
 def test_training_plane_counts_must_be_multiples_of_8(data, tmp_path):
     for bad in ("8,12", "8,x", "0"):
         with pytest.raises(SystemExit):
@@ -168,7 +188,7 @@ def test_confidence_off_surface_is_the_mean_confidence_where_ground_truth_is_mis
     # only the two pixels without ground truth are pushed (down, by gradient descent)
     np.testing.assert_allclose(conf.grad.numpy(), [[[0.0, 0.5], [0.5, 0.0]]])
     full = confidence_off_surface(conf, torch.ones_like(mask))
-    assert float(full) == 0.0 and full.requires_grad
+    assert float(full.detach()) == 0.0 and full.requires_grad
 
 
 def test_confidence_on_surface_holds_up_the_confidence_where_the_depth_is_right():
