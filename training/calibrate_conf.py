@@ -8,7 +8,9 @@ as pva-demo), then the maps are fused at each threshold and the cloud scored
 as pva-demo scores it. Prints one line per scene and threshold and the mean
 F-score per threshold; the threshold to record is the highest one whose mean
 F-score is within ``--slack`` (0.002) of the best mean: below it the F-score
-plateaus, and a higher threshold keeps the cloud cleaner.
+plateaus, and a higher threshold keeps the cloud cleaner. Each scene's depth planes'
+spacing (:mod:`pvamvs.runtime.plane_spacing`) is printed too: a threshold suits the
+spacings it was calibrated at.
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from pvamvs.pipeline.demo import score
 from pvamvs.pipeline.fuse import fuse_result
 from pvamvs.pipeline.infer import InferOptions, infer_scene
 from pvamvs.runtime.onnx_model import DepthModel
+from pvamvs.runtime.plane_spacing import scene_plane_steps
 from pvamvs.runtime.scene_loader import load_scene
 from pvamvs.synthetic.generate import generate_scene
 
@@ -46,6 +49,7 @@ def main() -> int:
     model = DepthModel(args.onnx, threads=args.threads)
     confs = [float(c) for c in args.confs.split(",")]
     fscores = {c: [] for c in confs}
+    spacings = []
     cases = args.scenes.split(",") if args.scenes else args.cases.split(",")
     for case in cases:
         with tempfile.TemporaryDirectory() as tmp:
@@ -61,6 +65,9 @@ def main() -> int:
                 generate_scene(folder, int(seed), n_views=10, size=args.size, rig=rig, mix=mix,
                                depth_num=model.info.depths[0], overwrite=True, camera=camera[0] if camera else "default")
             scene = load_scene(folder)
+            steps = scene_plane_steps(scene, model.info.depths[0], model.info.depth_sampling, model.views)
+            spacings.append(steps)
+            print(f"{seed} {mix} {rig}: {np.median(steps):.3g} px per plane at 1/4 scale", flush=True)
             result = infer_scene(model, scene, os.path.join(tmp, "rec"), InferOptions(levels=3, overwrite=True),
                                  Progress(len(scene.reference_ids())))
             for c in confs:
@@ -73,7 +80,7 @@ def main() -> int:
         print(f"conf > {c:g}: mean F {means[c]:.4f}")
     top = max(means.values())
     best = max(c for c in confs if means[c] >= top - args.slack)
-    print(f"best: {best:g}")
+    print(f"best: {best:g} at {np.median(np.concatenate(spacings)):.3g} px per plane (the cases' median)")
     return 0
 
 

@@ -20,30 +20,9 @@ import numpy as np
 
 from pvamvs.cli.scene_args import add_scene_flags, load_scene_from_args
 from pvamvs.core.cli_support import add_debug_flag, positive, run_cli
-from pvamvs.core.hypotheses import depth_hypotheses
-from pvamvs.core.images import image_size
+from pvamvs.runtime.plane_spacing import scene_plane_steps
 
 PROG = "plane_spacing.py"
-FEATURE_STRIDE = 4
-
-
-def plane_steps(scene, depths: int, sampling: str, views: int, interval_scale: float = 1.0) -> np.ndarray:
-    """Source-pixel steps between consecutive planes at 1/4 scale, pooled over views."""
-    steps = []
-    for ref in scene.reference_ids():
-        cam = scene.views[ref].camera
-        w, h = cam.size or image_size(scene.views[ref].image_path)
-        u, v = np.meshgrid(np.linspace(0.1, 0.9, 5) * w, np.linspace(0.1, 0.9, 5) * h)
-        grid = np.stack([u.ravel(), v.ravel()], axis=1)
-        z = depth_hypotheses(cam, depths, sampling, interval_scale).astype(np.float64)  # as pva-infer samples them
-        # Every grid pixel at every plane, plane-major: [D * P, 3].
-        world = cam.unproject(np.tile(grid, (len(z), 1)), np.repeat(z, len(grid)))
-        for src in scene.pairs.get(ref, [])[: views - 1]:
-            uv, depth = scene.views[src].camera.project(world)
-            uv, front = uv.reshape(len(z), len(grid), 2), (depth > 0).reshape(len(z), len(grid))
-            step = np.linalg.norm(np.diff(uv, axis=0), axis=2) / FEATURE_STRIDE
-            steps.append(step[front[1:] & front[:-1]])
-    return np.concatenate(steps) if steps else np.zeros(0)
 
 
 def describe(name: str, steps: np.ndarray, depths: int, sampling: str) -> str:
@@ -69,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     pooled = []
     for root in args.scenes:
         args.scene = root
-        steps = plane_steps(load_scene_from_args(args), args.depths, args.depth_sampling, args.views, args.interval_scale)
+        steps = scene_plane_steps(load_scene_from_args(args), args.depths, args.depth_sampling, args.views, args.interval_scale)
         print(describe(root, steps, args.depths, args.depth_sampling))
         pooled.append(steps)
     if len(pooled) > 1:
