@@ -14,8 +14,8 @@ import numpy as np
 
 from pvamvs.core.camera import Camera
 from pvamvs.core.hypotheses import depth_hypotheses
-from pvamvs.core.images import image_size
 from pvamvs.core.onnx_contract import FEATURE_STRIDE
+from pvamvs.runtime.view_selection import sized_camera
 
 
 def plane_steps(ref: Camera, sources: Sequence[Camera], depth_values: np.ndarray, grid: int = 5) -> np.ndarray:
@@ -45,13 +45,9 @@ def plane_steps(ref: Camera, sources: Sequence[Camera], depth_values: np.ndarray
 def scene_plane_steps(scene, depths: int, sampling: str, views: int, interval_scale: float = 1.0) -> np.ndarray:
     """:func:`plane_steps` of every reference of ``scene`` with its first ``views`` - 1
     pair sources, D planes sampled as pva-infer samples them, pooled."""
-    def camera(view_id: int) -> Camera:
-        view = scene.views[view_id]
-        return view.camera if view.camera.size is not None else view.camera.with_size(image_size(view.image_path))
-
     steps = []
     for ref in scene.reference_ids():
-        cam = camera(ref)
+        cam = sized_camera(scene.views[ref])
         z = depth_hypotheses(cam, depths, sampling, interval_scale)
-        steps.append(plane_steps(cam, [camera(s) for s in scene.pairs.get(ref, [])[: views - 1]], z))
+        steps.append(plane_steps(cam, [sized_camera(scene.views[s]) for s in scene.pairs.get(ref, [])[: views - 1]], z))
     return np.concatenate(steps) if steps else np.zeros(0)
