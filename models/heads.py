@@ -9,16 +9,18 @@ def soft_argmin(prob: torch.Tensor, depth_values: torch.Tensor) -> torch.Tensor:
     return torch.sum(prob * depth_values.view(*depth_values.shape, 1, 1), dim=1)
 
 
-def photometric_confidence(prob: torch.Tensor) -> torch.Tensor:
-    """Probability mass of the 4 planes idx-1..idx+2 around the estimate.
+def photometric_confidence(prob: torch.Tensor, band: int = 4) -> torch.Tensor:
+    """Probability mass of the ``band`` planes idx-(band/2-1)..idx+band/2 around the estimate.
 
-    ``idx = trunc(sum_d p_d * d)`` as in the reference implementations; planes
-    outside [0, D) count zero. Computed with a band mask rather than a gather so
-    that it exports as plain elementwise ops.
+    ``idx = trunc(sum_d p_d * d)`` as in the reference implementations, whose band is
+    4 (idx-1..idx+2); planes outside [0, D) count zero. Computed with a band mask
+    rather than a gather so that it exports as plain elementwise ops.
     """
+    if band < 2 or band % 2:
+        raise ValueError(f"the confidence band must be an even number of planes >= 2, got {band}")
     d = prob.shape[1]
     planes = torch.arange(d, dtype=prob.dtype, device=prob.device).view(1, d, 1, 1)
     # idx >= 0 always, so floor is trunc.
     idx = torch.floor(torch.sum(prob * planes, dim=1, keepdim=True))
-    band = (planes >= idx - 1) & (planes <= idx + 2)
-    return torch.sum(prob * band.to(prob.dtype), dim=1)
+    mask = (planes >= idx - (band // 2 - 1)) & (planes <= idx + band // 2)
+    return torch.sum(prob * mask.to(prob.dtype), dim=1)

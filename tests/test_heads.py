@@ -35,6 +35,19 @@ def test_confidence_edges_count_missing_planes_as_zero():
     assert abs(float(photometric_confidence(spread)) - 0.25) < 1e-6
 
 
+def test_wider_confidence_band_sums_the_planes_around_the_estimate():
+    spread = torch.full((1, 16, 1, 1), 1 / 16)  # idx 7
+    assert abs(float(photometric_confidence(spread, band=8)) - 8 / 16) < 1e-6  # planes 4..11
+    prob = torch.zeros(1, 16, 1, 1)
+    prob[0, 3] = prob[0, 12] = 0.1  # E[d] = 7.5 with the rest on 7 and 8: just outside an 8-plane band
+    prob[0, 7] = prob[0, 8] = 0.4
+    assert abs(float(photometric_confidence(prob, band=8)) - 0.8) < 1e-6
+    assert abs(float(photometric_confidence(prob, band=10)) - 1.0) < 1e-6  # planes 3..12
+    assert torch.equal(photometric_confidence(prob, band=4), photometric_confidence(prob))
+    with pytest.raises(ValueError, match="even"):
+        photometric_confidence(prob, band=5)
+
+
 def test_soft_argmin_is_expectation():
     prob = torch.tensor([0.25, 0.75]).view(1, 2, 1, 1)
     depth = soft_argmin(prob, torch.tensor([[1.0, 3.0]]))
