@@ -17,9 +17,8 @@ from pvamvs.models.network import DepthNet
 
 
 def _run(path: str, feeds: dict) -> dict:
-    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
-    names = [o.name for o in sess.get_outputs()]
-    return dict(zip(names, sess.run(None, {i.name: feeds[i.name] for i in sess.get_inputs()})))
+    depth, conf = ort.InferenceSession(path, providers=["CPUExecutionProvider"]).run(["depth", "confidence"], feeds)
+    return {"depth": depth, "confidence": conf}
 
 
 def test_band_8_file_keeps_the_depth_and_sums_eight_planes(tmp_path):

@@ -17,7 +17,7 @@ import sys
 
 import pvamvs.models.network as network
 from pvamvs.export.cli import main as export_main
-from pvamvs.models.heads import photometric_confidence
+from pvamvs.models.heads import check_band, photometric_confidence
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,8 +25,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("checkpoint")
     p.add_argument("--band", type=int, required=True, help="planes in the confidence band (even, >= 2; the reference: 4)")
     args, rest = p.parse_known_args(argv)  # the rest are pva-export's flags
-    if args.band < 2 or args.band % 2:
-        p.error(f"--band must be an even number of planes >= 2, got {args.band}")
+    try:
+        check_band(args.band)
+    except ValueError as e:
+        p.error(f"--band: {e}")
     # The network calls the head by this module-level name in both formulations; it is
     # put back afterwards so that a caller in the same process gets the contract's band.
     network.photometric_confidence = functools.partial(photometric_confidence, band=args.band)
