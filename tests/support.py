@@ -4,6 +4,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import subprocess
+import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -34,5 +35,8 @@ def training_tool(name: str) -> ModuleType:
     spec = importlib.util.spec_from_file_location(name, REPO / "training" / f"{name}.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # dataclasses look their module up there
+    if str(REPO / "training") not in sys.path:  # as when run as a script: its siblings import by name
+        sys.path.append(str(REPO / "training"))
     spec.loader.exec_module(mod)
     return mod

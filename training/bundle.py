@@ -1,24 +1,32 @@
 """Export a trained checkpoint as the bundled default model and record how it was made.
 
     python training/bundle.py CKPT [--views 5] [--depths 192] [--fusion-conf 0.5] [--seeds 100100,...] [--holdout-seeds 100110,...]
+        [--temple SCENE --bbox X0 Y0 Z0 X1 Y1 Z1] [--force]
 
 Writes ``runtime/data/default.onnx`` and ``runtime/data/default.json`` (the
 checkpoint's epoch, config and validation numbers, the training commands, and
 pva-demo's scores, run with the exported model: each ``--seeds`` scene of the
 ``demo`` mix, and each ``--holdout-seeds`` scene of the ``holdout`` mix with both
 rigs, arc and walk-through).
+
+The bundled model is replaced only when the new one is better on every case that
+both records hold (``training/against_bundled.py``'s rule, the temple included with
+``--temple``); otherwise nothing is written and the exit status is 1. ``--force``
+replaces it regardless (a first model, or new cases).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
-import subprocess
+import shutil
 import sys
 import tempfile
 
 import torch
+from against_bundled import Case, better_everywhere, demo_scores, temple_count
 
+from pvamvs.core.atomic import write_bytes_atomic
 from pvamvs.core.digest import file_sha256 as sha256_of
 from pvamvs.export.onnx_export import export_onnx
 from pvamvs.models.checkpoint import load_checkpoint
@@ -27,7 +35,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(REPO, "runtime", "data")
 
 
-def main() -> int:
+def main(argv=None) -> int:
     p = argparse.ArgumentParser()
     p.add_argument("checkpoint")
     p.add_argument("--seeds", default="100100,100101,100102,100106,100107,100108")
@@ -36,30 +44,45 @@ def main() -> int:
     p.add_argument("--depths", help="D of the exported model (default: the checkpoint's)")
     p.add_argument("--runs", default="run1.sh,run2.sh", help="training/ scripts that made the checkpoint, in order")
     p.add_argument("--fusion-conf", type=float, help="photometric threshold chosen by training/calibrate_conf.py (pva.fusion_conf)")
-    args = p.parse_args()
+    p.add_argument("--temple", help="a real scene on which the new model must keep at least the bundled model's points and share near the box")
+    p.add_argument("--bbox", type=float, nargs=6, help="--temple's object box")
+    p.add_argument("--data-dir", default=DATA, help="the folder of default.onnx and default.json (default runtime/data)")
+    p.add_argument("--force", action="store_true", help="replace the bundled model even where it is not better on every case")
+    args = p.parse_args(argv)
     net, cfg, ckpt = load_checkpoint(args.checkpoint)
-    os.makedirs(DATA, exist_ok=True)
-    out = os.path.join(DATA, "default.onnx")
+    os.makedirs(args.data_dir, exist_ok=True)
+    final = os.path.join(args.data_dir, "default.onnx")
+    staging = tempfile.mkdtemp(dir=args.data_dir, prefix=".bundle-")
+    try:
+        return bundle(args, net, cfg, ckpt, os.path.join(staging, "default.onnx"), final)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def bundle(args, net, cfg, ckpt, out: str, final: str) -> int:
     views = args.views or cfg.views
     depths = tuple(int(d) for d in args.depths.split(",")) if args.depths else cfg.depths
     info, checks = export_onnx(net, out, views, depths, source_sha256=sha256_of(args.checkpoint), fusion_conf=args.fusion_conf)
-
-    def demo(seed: int, *extra: str) -> dict:
-        with tempfile.TemporaryDirectory() as tmp:
-            subprocess.run(["pva-demo", "--onnx", out, "-o", tmp, "--seed", str(seed), "--overwrite", *extra], check=True)
-            with open(os.path.join(tmp, "summary.json")) as f:
-                s = json.load(f)
-        c = s["cloud"] or {}
-        return {"fscore": c.get("fscore", 0.0), "precision": c.get("precision"), "recall": c.get("recall"),
-                "accuracy": c.get("accuracy"), "completeness": c.get("completeness"), "points": s["points"],
-                "depth_median_relative_error": s["depth_median_relative_error"], "tau": s["tau"]}
-
-    demos = {seed: demo(seed) for seed in (int(s) for s in args.seeds.split(","))}
+    demos = {seed: demo_scores(out, Case(seed, "demo", "arc")) for seed in (int(s) for s in args.seeds.split(","))}
     holdout = {
-        f"{seed} {rig}": demo(seed, "--mix", "holdout", "--rig", rig)
+        f"{seed} {rig}": demo_scores(out, Case(seed, "holdout", rig))
         for seed in (int(s) for s in args.holdout_seeds.split(",") if s)
         for rig in ("arc", "walk")
     }
+    record_path = os.path.join(args.data_dir, "default.json")
+    if not args.force and os.path.exists(record_path):
+        with open(record_path) as f:
+            old = json.load(f)
+        new_scores = {**{str(k): v for k, v in demos.items()}, **holdout}
+        old_scores = {**old.get("demo_seeds", {}), **old.get("holdout", {})}
+        pairs = [(new_scores[k]["fscore"], old_scores[k]["fscore"]) for k in new_scores if k in old_scores]
+        temple = (temple_count(out, args.temple, args.bbox), temple_count(final, args.temple, args.bbox)) if args.temple else None
+        if not pairs or not better_everywhere(pairs, temple):
+            lower = [k for k in new_scores if k in old_scores and new_scores[k]["fscore"] < old_scores[k]["fscore"]]
+            on_temple = "" if temple is None else "; temple: {} points, {:.2%} near the box against {} points, {:.2%}".format(*temple[0], *temple[1])
+            print(f"bundle.py: not better than the bundled model on every case (F lower on: {', '.join(lower) or 'none'}{on_temple}); "
+                  f"{args.data_dir} unchanged (--force replaces it anyway)", file=sys.stderr)
+            return 1
     first = demos[min(demos)]
     record = {
         "checkpoint_sha256": info.source_sha256,
@@ -75,8 +98,8 @@ def main() -> int:
         "demo_seeds": demos,
         "holdout": holdout,
     }
-    with open(os.path.join(DATA, "default.json"), "w") as f:
-        json.dump(record, f, indent=1)
+    os.replace(out, final)
+    write_bytes_atomic(record_path, json.dumps(record, indent=1).encode())
     json.dump(record, sys.stdout, indent=1)
     return 0
 

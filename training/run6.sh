@@ -15,7 +15,8 @@
 # is right (--on-surface-weight), default 0; ON_SCOPE: where that term acts
 # (--on-surface-scope all|void), default all; LR: the starting learning rate, default 2e-4;
 # TRAIN_DEPTHS: plane counts drawn per step (--train-depths, e.g. 32,64,192), default 192
-# only; EPOCHS: the epochs of 300 steps, default 12 (raise it to continue a run).
+# only; EPOCHS: the epochs, default 12 (raise it to continue a run); STEPS: the steps of
+# an epoch, default 300.
 # Running it again continues the run (--resume auto).
 set -e
 DATA=${DATA:?set DATA to the training-data folder (see training/generate_data.sh)}
@@ -29,8 +30,9 @@ ON_SCOPE=${ON_SCOPE:-all}
 LR=${LR:-2e-4}
 TRAIN_DEPTHS=${TRAIN_DEPTHS:-192}
 EPOCHS=${EPOCHS:-12}
+STEPS=${STEPS:-300}
 exec nice -n 5 pva-train \
   --train-data "$DATA/train" --train-list "$LIST" --val-data "$DATA/val" --val-samples 8 \
   -o "$OUT" --init "$INIT" --bn-eval --off-surface-weight "$OFF_SURFACE" --on-surface-weight "$ON_SURFACE" --on-surface-scope "$ON_SCOPE" \
   --arch vamvsnet --views 5 --depths 192 --train-depths "$TRAIN_DEPTHS" --depth-sampling inverse \
-  --size 128x96 --epochs "$EPOCHS" --steps-per-epoch 300 --lr "$LR" --save-every 100 --log-every 50 --seed 6 --threads 1 --resume auto
+  --size 128x96 --epochs "$EPOCHS" --steps-per-epoch "$STEPS" --lr "$LR" --save-every 100 --log-every 50 --seed 6 --threads 1 --resume auto

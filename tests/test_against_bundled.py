@@ -1,0 +1,57 @@
+"""training/against_bundled.py: the re-bundling rule, and the bundled model run against its own record."""
+from __future__ import annotations
+
+import json
+
+import pytest
+from support import training_tool
+
+from pvamvs.core.errors import InputError
+from pvamvs.runtime.bundled import bundled_model_path
+
+
+def _tool():
+    return training_tool("against_bundled")
+
+
+def test_the_rule_needs_every_case_not_lower_and_one_higher():
+    better = _tool().better_everywhere
+    assert better([(0.80, 0.79), (0.70, 0.70)], None)
+    assert not better([(0.70, 0.70)], None)  # the same model is not better
+    assert not better([(0.90, 0.79), (0.69, 0.70)], None)  # one lower case is enough to refuse
+    temple_up, temple_down = ((20_000, 0.995), (17_000, 0.943)), ((20_000, 0.940), (17_000, 0.943))
+    assert better([(0.70, 0.70)], temple_up)  # equal synthetic scores, more and cleaner temple points
+    assert not better([(0.80, 0.79)], temple_down)  # more points, but a lower share near the box
+
+
+def test_recorded_cases_follow_the_records_keys():
+    cases = _tool().recorded_cases({"demo_seeds": {"100100": {"fscore": 0.7}}, "holdout": {"100110 walk": {"fscore": 0.5}}})
+    assert [(c.key, c.demo_args(), f) for c, f in cases] == [
+        ("100100", ["--seed", "100100"], 0.7),
+        ("100110 walk", ["--seed", "100110", "--mix", "holdout", "--rig", "walk"], 0.5),
+    ]
+
+
+def test_the_bundled_model_against_a_lowered_record(tmp_path, capsys):
+    try:
+        model = bundled_model_path()
+    except InputError as e:
+        pytest.skip(f"no bundled model: {e}")
+    recorded = json.loads(open(model.replace(".onnx", ".json")).read())["demo_seeds"]["100100"]["fscore"]
+    record = tmp_path / "record.json"
+    record.write_text(json.dumps({"demo_seeds": {"100100": {"fscore": recorded - 0.02}}}))
+    assert _tool().main([model, "--record", str(record)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    new = float(out[1].split()[3])
+    assert abs(new - recorded) < 0.01  # pva-demo reproduces the bundled model's recorded score
+    assert out[-1].endswith("better on every case: yes")
+
+
+def test_bad_input_is_one_line(tmp_path, capsys):
+    assert _tool().main([str(tmp_path / "none.onnx")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "none.onnx" in err[0]
+    (tmp_path / "m.onnx").write_bytes(b"")
+    (tmp_path / "r.json").write_text("{}")
+    assert _tool().main([str(tmp_path / "m.onnx"), "--record", str(tmp_path / "r.json")]) == 2
+    assert "records no pva-demo scores" in capsys.readouterr().err
