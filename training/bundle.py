@@ -24,7 +24,7 @@ import sys
 import tempfile
 
 import torch
-from against_bundled import Case, better_everywhere, demo_scores, temple_count
+from against_bundled import Case, better_everywhere, demo_scores, recorded_cases, temple_count
 
 from pvamvs.core.atomic import write_bytes_atomic
 from pvamvs.core.digest import file_sha256 as sha256_of
@@ -73,12 +73,12 @@ def bundle(args, net, cfg, ckpt, out: str, final: str) -> int:
     if not args.force and os.path.exists(record_path):
         with open(record_path) as f:
             old = json.load(f)
-        new_scores = {**{str(k): v for k, v in demos.items()}, **holdout}
-        old_scores = {**old.get("demo_seeds", {}), **old.get("holdout", {})}
-        pairs = [(new_scores[k]["fscore"], old_scores[k]["fscore"]) for k in new_scores if k in old_scores]
+        old_f = {case.key: f for case, f in recorded_cases(old)}
+        new_f = {str(k): v["fscore"] for k, v in {**demos, **holdout}.items()}
+        pairs = [(new_f[k], old_f[k]) for k in new_f if k in old_f]
         temple = (temple_count(out, args.temple, args.bbox), temple_count(final, args.temple, args.bbox)) if args.temple else None
         if not pairs or not better_everywhere(pairs, temple):
-            lower = [k for k in new_scores if k in old_scores and new_scores[k]["fscore"] < old_scores[k]["fscore"]]
+            lower = [k for k in new_f if k in old_f and new_f[k] < old_f[k]]
             on_temple = "" if temple is None else "; temple: {} points, {:.2%} near the box against {} points, {:.2%}".format(*temple[0], *temple[1])
             print(f"bundle.py: not better than the bundled model on every case (F lower on: {', '.join(lower) or 'none'}{on_temple}); "
                   f"{args.data_dir} unchanged (--force replaces it anyway)", file=sys.stderr)
