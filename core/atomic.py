@@ -40,8 +40,8 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".part" + suffix, dir=folder)
     except OSError as e:
         raise (no_room_error(path, e) or e) from None
-    os.close(fd)
     try:
+        os.close(fd)
         yield tmp
         # mkstemp makes the file private (0600); give the result the permissions
         # an ordinary open() would have (0666 minus the umask).

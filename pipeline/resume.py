@@ -21,7 +21,7 @@ system without ``fcntl`` (Windows) there is no lock.
 from __future__ import annotations
 
 import contextlib
-import glob
+import fnmatch
 import hashlib
 import json
 import os
@@ -115,12 +115,14 @@ def is_pva_output(out_dir: str) -> bool:
 def remove_partials(out_dir: str) -> int:
     """Temporary files an interrupted run left behind (see runtime.atomic)."""
     n = 0
-    for p in glob.glob(os.path.join(out_dir, "**", ".*.part*"), recursive=True):
-        try:
-            os.remove(p)
-            n += 1
-        except OSError:
-            pass
+    # os.walk, not glob's "**": that skips hidden folders such as .pva/started.
+    for folder, _, names in os.walk(out_dir):
+        for name in fnmatch.filter(names, ".*.part*"):
+            try:
+                os.remove(os.path.join(folder, name))
+                n += 1
+            except OSError:
+                pass
     return n
 
 

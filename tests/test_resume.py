@@ -90,6 +90,21 @@ def _half_done(ref, out, view, started):
         (out / ".pva" / "started" / f"{view:08d}.json").write_text(json.dumps({"key": key}))
 
 
+def test_temporary_files_a_killed_run_left_are_removed_hidden_folders_too(setup, tmp_path):
+    model, scene, ref = setup
+    out = tmp_path / "out"
+    import shutil
+
+    shutil.copytree(ref, out)
+    (out / ".pva" / "started").mkdir(exist_ok=True)
+    left = [out / ".pva" / "started" / ".00000002.json.1eu9_2uo.part.json", out / "depth_est" / ".00000001.pfm.x1y2.part.pfm"]
+    for p in left:
+        p.write_bytes(b"half")
+    run_cmd(*cmd(model, scene, out))
+    assert [p for p in left if p.exists()] == []
+    assert outputs(out) == outputs(ref)
+
+
 def test_a_view_a_killed_run_left_half_written_is_redone(setup, tmp_path):
     model, scene, ref = setup
     out = tmp_path / "out"
