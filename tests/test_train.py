@@ -197,12 +197,12 @@ def test_confidence_on_surface_holds_up_the_confidence_where_the_depth_is_right(
     gt = torch.tensor([[[1.005, 2.0], [3.5, 4.0]]])  # right, right, 14% off, right
     mask = torch.tensor([[[1.0, 1.0], [1.0, 0.0]]])  # the last pixel has no ground truth
     loss = confidence_on_surface(conf, est, gt, mask)
-    assert float(loss) == pytest.approx(((1 - 0.9) + (1 - 0.2)) / 2)
+    assert float(loss.detach()) == pytest.approx(((1 - 0.9) + (1 - 0.2)) / 2)
     loss.backward()
     # only the right estimates are pushed (up); the wrong one and the void are left free
     np.testing.assert_allclose(conf.grad.numpy(), [[[-0.5, -0.5], [0.0, 0.0]]])
     none = confidence_on_surface(conf, est + 1.0, gt, mask)
-    assert float(none) == 0.0 and none.requires_grad
+    assert float(none.detach()) == 0.0 and none.requires_grad
 
 
 def test_confidence_on_surface_void_only_skips_the_samples_without_a_void():
