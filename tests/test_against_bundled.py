@@ -55,3 +55,6 @@ def test_bad_input_is_one_line(tmp_path, capsys):
     (tmp_path / "r.json").write_text("{}")
     assert _tool().main([str(tmp_path / "m.onnx"), "--record", str(tmp_path / "r.json")]) == 2
     assert "records no pva-demo scores" in capsys.readouterr().err
+    (tmp_path / "r.json").write_text(json.dumps({"demo_seeds": {"100100": {"fscore": 0.7}}}))
+    assert _tool().main([str(tmp_path / "m.onnx"), "--record", str(tmp_path / "r.json"), "--temple", str(tmp_path / "none")]) == 2
+    assert "none: no such scene folder" in capsys.readouterr().err

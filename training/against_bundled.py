@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pvamvs.core.cli_support import run_cli
+from pvamvs.core.cli_support import positive, run_cli
 from pvamvs.core.errors import InputError
 from pvamvs.core.ply import read_ply
 from pvamvs.evaluation.box import distance_to_box
@@ -109,6 +109,8 @@ def compare(args) -> int:
     cases = recorded_cases(record)[: args.cases]
     if not cases:
         raise InputError(args.record, "records no pva-demo scores (demo_seeds, holdout)")
+    if args.temple and not os.path.isdir(args.temple):
+        raise InputError(args.temple, "no such scene folder")
     if args.temple and not args.bbox:
         raise InputError(args.temple, "--temple needs --bbox, the object's box")
     pairs = []
@@ -133,7 +135,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("onnx", help="the candidate model (pva-export's file)")
     p.add_argument("--record", default=RECORD, help="the bundled model's record (default runtime/data/default.json)")
-    p.add_argument("--cases", type=int, help="only the first N recorded scenes (a quick look; the rule needs all)")
+    p.add_argument("--cases", type=positive(int), help="only the first N recorded scenes (a quick look; the rule needs all)")
     p.add_argument("--temple", help="a real scene folder to count both models' fused points on (e.g. Middlebury's templeSparseRing)")
     p.add_argument("--bbox", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"), help="that scene's object box")
     return p
