@@ -58,8 +58,7 @@ DATA=$DATA RUNS=$RUNS LIST=$LIST INIT=$RUNS/recovered.ckpt LR=${LR:-1e-4} OFF_SU
 echo "== 5/5 the candidate against the bundled model"
 LAST=$(ls "$OUT"/model_*.ckpt | sort | tail -1)
 pva-export "$LAST" -o "$OUT/candidate.onnx" --views 5 --depths 192 --fusion-conf "$CONF" --overwrite
-if [ -n "$TEMPLE" ]; then
-  # shellcheck disable=SC2086
-  exec python "$HERE/against_bundled.py" "$OUT/candidate.onnx" ${CASES:+--cases "$CASES"} --temple "$TEMPLE" --bbox $TEMPLE_BOX
-fi
-exec python "$HERE/against_bundled.py" "$OUT/candidate.onnx" ${CASES:+--cases "$CASES"}
+set -- "$OUT/candidate.onnx" ${CASES:+--cases "$CASES"}
+# shellcheck disable=SC2086
+[ -z "$TEMPLE" ] || set -- "$@" --temple "$TEMPLE" --bbox $TEMPLE_BOX
+exec python "$HERE/against_bundled.py" "$@"
