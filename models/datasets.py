@@ -106,6 +106,7 @@ class SampleSpec:
     mask: str | None = None  # a PNG mask (DTU's depth_visual); else depth > 0
     cams_at_quarter: bool = False  # DTU's Cameras/train hold K / 4
     depth_at_quarter: bool = False  # DTU's Depths are 1/4 size
+    depth_num: int | None = None  # the plane count its list line gives; None: the batch's
 
 
 def _require(path: str, what: str) -> str:
@@ -124,6 +125,21 @@ def read_list(path: str) -> list[str]:
     if not names:
         raise InputError(path, "list file names no scenes")
     return names
+
+
+MIN_LISTED_PLANES = 8
+
+
+def read_scene_list(path: str) -> list[tuple[str, int | None]]:
+    """A synthetic list file's (scene, plane count or None) pairs: a line is a folder,
+    optionally followed by the plane count that scene's samples train at."""
+    out = []
+    for line in read_list(path):
+        name, *rest = line.split()
+        if len(rest) > 1 or (rest and not (rest[0].isdigit() and int(rest[0]) >= MIN_LISTED_PLANES)):
+            raise InputError(path, f"line {line!r}: expected a scene folder, optionally followed by a plane count >= {MIN_LISTED_PLANES}")
+        out.append((name, int(rest[0]) if rest else None))
+    return out
 
 
 class MVSDataset(Dataset):
@@ -161,6 +177,13 @@ class MVSDataset(Dataset):
 
     def __len__(self) -> int:
         return len(self.specs)
+
+    def plane_count(self, index: int, default: int) -> int:
+        """The plane count sample ``index`` trains at: its list line's, else ``default``."""
+        return self.specs[index].depth_num or default
+
+    def has_listed_counts(self) -> bool:
+        return any(s.depth_num is not None for s in self.specs)
 
     def _depth_values(self, cam: Camera, path: str, depth_num: int) -> tuple[np.ndarray, float, float]:
         if cam.depth_min is None or cam.depth_interval is None:
@@ -246,7 +269,8 @@ class SyntheticDataset(MVSDataset):
     """Scene folders in the MVSNet layout with ``depths/`` (``pvamvs.synthetic``'s output).
 
     ``scenes``: a list of folders, or a root folder plus ``list_file`` naming
-    its sub-folders (default ``<root>/train.txt``).
+    its sub-folders (default ``<root>/train.txt``), each optionally with a plane count
+    (:func:`read_scene_list`).
     """
 
     def __init__(self, root: str, list_file: str | None = None, scenes: list[str] | None = None, **kwargs):
@@ -254,8 +278,10 @@ class SyntheticDataset(MVSDataset):
         root = os.fspath(root)
         if scenes is None:
             list_file = list_file or os.path.join(root, "train.txt")
-            scenes = [os.path.join(root, n) for n in read_list(list_file)]
-        for scene in scenes:
+            listed = [(os.path.join(root, n), d) for n, d in read_scene_list(list_file)]
+        else:
+            listed = [(s, None) for s in scenes]
+        for scene, depth_num in listed:
             if not os.path.isdir(scene):
                 raise InputError(scene, "no such scene folder")
             pair_path = _require(os.path.join(scene, "pair.txt"), "pair file")
@@ -269,7 +295,7 @@ class SyntheticDataset(MVSDataset):
                     imgs.append(img)
                 cams = [_require(os.path.join(scene, "cams", f"{v:08d}_cam.txt"), f"cam file for view {v}") for v in ids]
                 depth = _require(os.path.join(scene, "depths", f"{ref:08d}.pfm"), f"ground-truth depth for view {ref}")
-                self.specs.append(SampleSpec(imgs, cams, depth))
+                self.specs.append(SampleSpec(imgs, cams, depth, depth_num=depth_num))
 
 
 class DTUDataset(MVSDataset):

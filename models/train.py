@@ -66,7 +66,8 @@ class TrainOptions:
     # renders and 0.26 px in a real 640x480 ring (training/plane_spacing.py), and a
     # model trained only at the former is unsure at the latter.
     train_depths: tuple[int, ...] = option((), "comma list of plane counts, one drawn per training batch (validation and the checkpoint keep --depths): "
-                                           "fewer planes over the same range lie further apart in pixels, as a real capture's do at D=192 (default: --depths)",
+                                           "fewer planes over the same range lie further apart in pixels, as a real capture's do at D=192 (default: --depths; "
+                                           "a synthetic list line's own count, 'scene 32', wins)",
                                            CountsRule(8))
     depth_sampling: str = option("inverse", "depth hypotheses evenly spaced in depth or in inverse depth", choices=("linear", "inverse"))
     gate_norm: str = option("bn", "released gate's norm (vamvsnet)", choices=("bn", "gn"))
@@ -208,7 +209,8 @@ class EpochSamples(Dataset):
 
     def __getitem__(self, k: int) -> dict:
         k += self.first_step * self.batch_size
-        return self.data.sample(self.order[k], self.counts[k // self.batch_size])
+        index = self.order[k]
+        return self.data.sample(index, self.data.plane_count(index, self.counts[k // self.batch_size]))
 
 
 def to_device(batch: dict, device: torch.device) -> dict:
@@ -363,6 +365,9 @@ def train(opts: TrainOptions) -> list[dict]:
 
 def _train(opts: TrainOptions, d: Dist, device: torch.device, log: RunLog) -> list[dict]:
     train_set = build_dataset(opts, opts.train_data, opts.train_list, train=True)
+    if opts.batch_size > 1 and train_set.has_listed_counts():
+        # A batch stacks its samples' hypotheses, so they must share one plane count.
+        raise InputError(opts.train_list or opts.train_data, "per-scene plane counts need --batch-size 1")
     val_set = build_dataset(opts, opts.val_data, opts.val_list, train=False) if opts.val_data else None
     if val_set is not None and opts.val_samples is not None and opts.val_samples < len(val_set):
         # A fixed, evenly spread subset: the same pixels are scored every epoch.

@@ -8,6 +8,7 @@ import pytest
 
 torch = pytest.importorskip("torch", reason="needs torch: pip install torch==2.13.0 and the export extra")
 
+from pvamvs.core.errors import InputError
 from pvamvs.models.checkpoint import load_checkpoint, read_checkpoint
 from pvamvs.models.losses import confidence_off_surface, confidence_on_surface, plane_cross_entropy
 from pvamvs.models.train import (
@@ -108,6 +109,24 @@ def test_training_plane_counts_are_drawn_per_batch_and_resume_the_same(data, tmp
     train(TrainOptions(train_data=data, out_dir=str(split), resume="auto", **opts))
     again = [r for r in map(json.loads, (split / "metrics.jsonl").read_text().splitlines()) if r["kind"] == "step"]
     assert [r["planes"] for r in again] == planes and [r["loss"] for r in again] == [r["loss"] for r in steps]
+
+
+def test_a_list_lines_plane_count_wins_over_the_drawn_one(data, tmp_path):
+    listed = tmp_path / "listed.txt"
+    listed.write_text("scene_000001 16\nscene_000002\n")
+    opts = {**TINY, "train_depths": (8,), "epochs": 1, "steps_per_epoch": 6, "train_list": str(listed)}
+    run = tmp_path / "listed"
+    train(TrainOptions(train_data=data, out_dir=str(run), **opts))
+    steps = [r for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines()) if r["kind"] == "step"]
+    # 3 samples per scene, all 6 drawn: scene 1's at its listed 16 planes, scene 2's at the drawn 8.
+    assert sorted(r["planes"] for r in steps) == [8, 8, 8, 16, 16, 16]
+    assert read_checkpoint(run / "latest.ckpt")["config"]["depths"] == [8]
+    with pytest.raises(InputError, match="batch-size 1"):
+        train(TrainOptions(train_data=data, out_dir=str(tmp_path / "b2"), **{**opts, "batch_size": 2}))
+    for bad in ("scene_000001 4", "scene_000001 x", "scene_000001 16 2"):
+        listed.write_text(bad + "\n")
+        with pytest.raises(InputError, match="plane count >= 8"):
+            train(TrainOptions(train_data=data, out_dir=str(tmp_path / "bad"), **opts))
 
 
 def test_pva_train_flags_are_the_train_options_fields(data, tmp_path):

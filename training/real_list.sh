@@ -10,6 +10,9 @@
 #       (LIST default: $RUNS/train_real.txt, RUNS default ./runs)
 #
 # OLD (default all): how many DATA/train scenes to list, the first ones by seed.
+# PLANES (default none): a plane count written after each realistic scene (pva-train's
+# per-scene count, e.g. 32: as far apart in pixels as a real capture's at D = 192), so
+# that only DATA/train's scenes train at the run's own plane counts.
 set -e
 DATA=${DATA:?set DATA to the training-data folder (see training/generate_data.sh)}
 RUNS=${RUNS:-runs}
@@ -17,13 +20,14 @@ LIST=${1:-$RUNS/train_real.txt}
 mkdir -p "$(dirname "$LIST")"
 python -c "
 import os, sys
-data, out, old_n, subs = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4].split()
+data, out, old_n, subs, planes = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4].split(), sys.argv[5]
 def done(sub):
     root = os.path.join(data, sub)
     return sorted(n for n in os.listdir(root) if os.path.isfile(os.path.join(root, n, 'scene.json')))
 old = done('train')[:old_n] if old_n >= 0 else done('train')
-kinds = [['../' + sub + '/' + n for n in done(sub)] for sub in subs] + [old]
+suffix = ' ' + planes if planes else ''
+kinds = [['../' + sub + '/' + n + suffix for n in done(sub)] for sub in subs] + [old]
 mixed = [k[i] for i in range(max(map(len, kinds))) for k in kinds if i < len(k)]
 open(out, 'w').write('\n'.join(mixed) + '\n')
 print(out + ': ' + ' + '.join(f'{len(k)} {name}' for k, name in zip(kinds, subs + ['original'])) + ' scenes')
-" "$DATA" "$LIST" "${OLD:--1}" "${REAL:-real}"
+" "$DATA" "$LIST" "${OLD:--1}" "${REAL:-real}" "${PLANES:-}"
