@@ -9,6 +9,9 @@ from dataclasses import asdict, dataclass, field
 ARCHS = ("vamvsnet", "vamvsnet-pixel", "vamvsnet-voxel", "mvsnet")
 # The sign applied to the regulariser's output before the softmax.
 DEFAULT_COST_SIGN = {"vamvsnet": -1, "vamvsnet-pixel": -1, "vamvsnet-voxel": -1, "mvsnet": 1}
+# Every plane count (a level's D, a training batch's) is a multiple of this: the
+# regulariser halves the depth axis three times.
+PLANE_MULTIPLE = 8
 
 
 @dataclass
@@ -39,8 +42,8 @@ class ModelConfig:
         if self.views < 2:
             raise ValueError(f"a model needs at least 2 views, got {self.views}")
         for d in self.depths:
-            if d <= 0 or d % 8:
-                raise ValueError(f"depth plane count must be a positive multiple of 8, got {d}")
+            if d <= 0 or d % PLANE_MULTIPLE:
+                raise ValueError(f"depth plane count must be a positive multiple of {PLANE_MULTIPLE}, got {d}")
         if self.depth_sampling not in ("linear", "inverse"):
             raise ValueError(f"depth sampling must be linear or inverse, got {self.depth_sampling!r}")
 

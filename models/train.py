@@ -38,7 +38,7 @@ from pvamvs.core.errors import InputError
 from pvamvs.core.options import NONNEG, NONNEG_INT, POSITIVE, POSITIVE_INT, CountsRule, Rule, SizeRule, add_option_flags, check_options, option
 from pvamvs.core.options import options_from_args as options_of
 from pvamvs.models.checkpoint import read_checkpoint, save_checkpoint
-from pvamvs.models.config import ARCHS, DEFAULT_COST_SIGN, ModelConfig
+from pvamvs.models.config import ARCHS, DEFAULT_COST_SIGN, PLANE_MULTIPLE, ModelConfig
 from pvamvs.models.datasets import FORMATS, Augment
 from pvamvs.models.losses import confidence_off_surface, confidence_on_surface, masked_l1, plane_cross_entropy
 from pvamvs.models.network import DepthNet
@@ -68,7 +68,7 @@ class TrainOptions:
     train_depths: tuple[int, ...] = option((), "comma list of plane counts, one drawn per training batch (validation and the checkpoint keep --depths): "
                                            "fewer planes over the same range lie further apart in pixels, as a real capture's do at D=192 (default: --depths; "
                                            "a synthetic list line's own count, 'scene 32', wins)",
-                                           CountsRule(8))
+                                           CountsRule(PLANE_MULTIPLE))
     depth_sampling: str = option("inverse", "depth hypotheses evenly spaced in depth or in inverse depth", choices=("linear", "inverse"))
     gate_norm: str = option("bn", "released gate's norm (vamvsnet)", choices=("bn", "gn"))
     size: tuple[int, int] | None = option((160, 128), "training crop WxH, multiples of 32", SizeRule(32, 32))

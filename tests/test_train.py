@@ -123,9 +123,9 @@ def test_a_list_lines_plane_count_wins_over_the_drawn_one(data, tmp_path):
     assert read_checkpoint(run / "latest.ckpt")["config"]["depths"] == [8]
     with pytest.raises(InputError, match="batch-size 1"):
         train(TrainOptions(train_data=data, out_dir=str(tmp_path / "b2"), **{**opts, "batch_size": 2}))
-    for bad in ("scene_000001 4", "scene_000001 x", "scene_000001 16 2"):
+    for bad in ("scene_000001 4", "scene_000001 20", "scene_000001 0", "scene_000001 x", "scene_000001 16 2"):
         listed.write_text(bad + "\n")
-        with pytest.raises(InputError, match="plane count >= 8"):
+        with pytest.raises(InputError, match="a positive multiple of 8"):
             train(TrainOptions(train_data=data, out_dir=str(tmp_path / "bad"), **opts))
 
 
