@@ -5,6 +5,9 @@ import numpy as np
 
 from pvamvs.core.camera import Camera
 
+# how hypotheses are spaced: evenly in depth or in inverse depth
+SAMPLINGS = ("linear", "inverse")
+
 
 def depth_hypotheses(
     cam: Camera,

@@ -11,6 +11,7 @@ import time
 
 from pvamvs.core.cli_support import add_debug_flag, finite, run_cli
 from pvamvs.core.errors import InputError
+from pvamvs.core.hypotheses import SAMPLINGS
 from pvamvs.core.onnx_contract import check_fusion_conf
 
 # The released evaluation setting: N=5 views, D=192 planes at each of 3 levels.
@@ -26,7 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depths", help="D per pyramid level, level 0 first, e.g. 192 or 192,96,48 (default: the checkpoint's, else 192,192,192)")
     p.add_argument("--arch", choices=["vamvsnet", "vamvsnet-pixel", "vamvsnet-voxel", "mvsnet"], help="override the architecture detected from the keys")
     p.add_argument("--cost-sign", type=int, choices=[-1, 1], help="override the softmax sign (MVSNet_pytorch +1, PVA-MVSNet -1)")
-    p.add_argument("--depth-sampling", choices=["linear", "inverse"], help="default hypothesis sampling recorded for the runtime")
+    p.add_argument("--depth-sampling", choices=SAMPLINGS, help="default hypothesis sampling recorded for the runtime")
     p.add_argument("--fusion-conf", type=finite, help="record the photometric threshold calibrated for this model (pva.fusion_conf; fusion uses it when the user gives none)")
     p.add_argument("--graph", choices=["planes", "reference", "both"], default="planes",
                    help="formulation: planes (default; tuned for CPUs), reference (the 3D-volume graph, for GPUs), "

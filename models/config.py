@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from pvamvs.core.hypotheses import SAMPLINGS
+
 ARCHS = ("vamvsnet", "vamvsnet-pixel", "vamvsnet-voxel", "mvsnet")
 # The sign applied to the regulariser's output before the softmax.
 DEFAULT_COST_SIGN = {"vamvsnet": -1, "vamvsnet-pixel": -1, "vamvsnet-voxel": -1, "mvsnet": 1}
@@ -44,7 +46,7 @@ class ModelConfig:
         for d in self.depths:
             if d <= 0 or d % PLANE_MULTIPLE:
                 raise ValueError(f"depth plane count must be a positive multiple of {PLANE_MULTIPLE}, got {d}")
-        if self.depth_sampling not in ("linear", "inverse"):
+        if self.depth_sampling not in SAMPLINGS:
             raise ValueError(f"depth sampling must be linear or inverse, got {self.depth_sampling!r}")
 
     def to_dict(self) -> dict:

@@ -35,6 +35,7 @@ from torch.utils.data import DataLoader, Dataset, Subset
 
 from pvamvs.core.cli_support import add_debug_flag, run_cli
 from pvamvs.core.errors import InputError
+from pvamvs.core.hypotheses import SAMPLINGS
 from pvamvs.core.options import NONNEG, NONNEG_INT, POSITIVE, POSITIVE_INT, CountsRule, Rule, SizeRule, add_option_flags, check_options, option
 from pvamvs.core.options import options_from_args as options_of
 from pvamvs.models.checkpoint import read_checkpoint, save_checkpoint
@@ -69,7 +70,7 @@ class TrainOptions:
                                            "fewer planes over the same range lie further apart in pixels, as a real capture's do at D=192 (default: --depths; "
                                            "a synthetic list line's own count, 'scene 32', wins)",
                                            CountsRule(PLANE_MULTIPLE))
-    depth_sampling: str = option("inverse", "depth hypotheses evenly spaced in depth or in inverse depth", choices=("linear", "inverse"))
+    depth_sampling: str = option("inverse", "depth hypotheses evenly spaced in depth or in inverse depth", choices=SAMPLINGS)
     gate_norm: str = option("bn", "released gate's norm (vamvsnet)", choices=("bn", "gn"))
     size: tuple[int, int] | None = option((160, 128), "training crop WxH, multiples of 32", SizeRule(32, 32))
     val_size: tuple[int, int] | None = option(None, "validation crop (default: the whole image, cut to multiples of 32)", SizeRule(32, 32))

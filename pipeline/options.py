@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from pvamvs.core.cli_support import available_cpus
+from pvamvs.core.hypotheses import SAMPLINGS
 from pvamvs.core.options import FINITE, NONNEG_INT, POSITIVE, POSITIVE_INT, Rule, SizeRule, check_options, option
 from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.fusion.mmp import MMPOptions
@@ -24,7 +25,7 @@ if TYPE_CHECKING:
 @dataclass
 class InferOptions:
     levels: int = option(3, "pyramid levels, downsampling 2, aggregated by MMP", POSITIVE_INT)
-    depth_sampling: str | None = option(None, "hypothesis sampling (default: the model's)", choices=("linear", "inverse"))
+    depth_sampling: str | None = option(None, "hypothesis sampling (default: the model's)", choices=SAMPLINGS)
     interval_scale: float = option(1.0, "MVSNet interval scale: interval = file interval * S", POSITIVE)
     max_size: int | None = option(None, "cap the longest image side (pixels) before the network", Rule(int, 32))
     orient: str = option("auto", "turn views in quarter turns so that the scene's up (from the cameras) is up in the image "

@@ -20,6 +20,7 @@ import numpy as np
 
 from pvamvs.cli.scene_args import add_scene_flags, load_scene_from_args
 from pvamvs.core.cli_support import add_debug_flag, positive, run_cli
+from pvamvs.core.hypotheses import SAMPLINGS
 from pvamvs.runtime.plane_spacing import scene_plane_steps
 
 PROG = "plane_spacing.py"
@@ -37,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenes", nargs="+", metavar="SCENE", help="scene folders (any layout pva-infer reads)")
     add_scene_flags(p)
     p.add_argument("--depths", type=positive(int), default=192, help="D, depth planes (default 192)")
-    p.add_argument("--depth-sampling", choices=("linear", "inverse"), default="inverse", help="hypothesis sampling, as pva-infer's (default inverse, the bundled model's)")
+    p.add_argument("--depth-sampling", choices=SAMPLINGS, default="inverse", help="hypothesis sampling, as pva-infer's (default inverse, the bundled model's)")
     p.add_argument("--interval-scale", type=positive(float), default=1.0, help="MVSNet interval scale, as pva-infer's (default 1)")
     p.add_argument("--views", type=positive(int), default=5, help="N: each reference and its first N-1 sources (default 5)")
     add_debug_flag(p)
