@@ -34,7 +34,9 @@ def fuse_result(
     max_size: int | None = None,
 ) -> FuseReport:
     """MMP over the levels in ``result`` (when there are several), then fusion
-    over every listed source of each reference; writes the PLY atomically."""
+    over every listed source of each reference; writes the PLY atomically.
+    MMP thresholds left None follow ``fusion.conf`` (:meth:`MMPOptions.for_threshold`),
+    as every CLI sets them."""
     level0 = result.maps.get(0, {})
     cameras = {v: cam for v, (_, _, cam) in level0.items()}
     depths = {v: d for v, (d, _, _) in level0.items()}
@@ -45,7 +47,7 @@ def fuse_result(
             ({v: d for v, (d, _, _) in result.maps[k].items()}, {v: c for v, (_, c, _) in result.maps[k].items()})
             for k in sorted(result.maps)
         ]
-        depths, confs, stats = mmp_aggregate(cameras, levels, scene.pairs, mmp or MMPOptions())
+        depths, confs, stats = mmp_aggregate(cameras, levels, scene.pairs, (mmp or MMPOptions()).for_threshold(fusion.conf))
         replaced = int(sum(s.replaced for s in stats))
 
     def image(v: int) -> np.ndarray:
