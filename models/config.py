@@ -16,6 +16,10 @@ DEFAULT_COST_SIGN = {"vamvsnet": -1, "vamvsnet-pixel": -1, "vamvsnet-voxel": -1,
 PLANE_MULTIPLE = 8
 
 
+def is_plane_count(d: int) -> bool:
+    return d > 0 and d % PLANE_MULTIPLE == 0
+
+
 @dataclass
 class ModelConfig:
     """``arch``:
@@ -44,7 +48,7 @@ class ModelConfig:
         if self.views < 2:
             raise ValueError(f"a model needs at least 2 views, got {self.views}")
         for d in self.depths:
-            if d <= 0 or d % PLANE_MULTIPLE:
+            if not is_plane_count(d):
                 raise ValueError(f"depth plane count must be a positive multiple of {PLANE_MULTIPLE}, got {d}")
         if self.depth_sampling not in SAMPLINGS:
             raise ValueError(f"depth sampling must be linear or inverse, got {self.depth_sampling!r}")

@@ -42,7 +42,7 @@ from pvamvs.core.hypotheses import depth_hypotheses
 from pvamvs.core.images import load_image
 from pvamvs.core.mvsnet_files import find_image, read_cam_file, read_pair_file
 from pvamvs.core.pfm import read_pfm
-from pvamvs.models.config import PLANE_MULTIPLE
+from pvamvs.models.config import PLANE_MULTIPLE, is_plane_count
 
 STRIDE = 4  # network depth maps are 1/4 of the image
 SIZE_MULTIPLE = 32
@@ -134,7 +134,7 @@ def read_scene_list(path: str) -> list[tuple[str, int | None]]:
     out = []
     for line in read_list(path):
         name, *rest = line.split()
-        if len(rest) > 1 or (rest and not (rest[0].isdigit() and int(rest[0]) > 0 and int(rest[0]) % PLANE_MULTIPLE == 0)):
+        if len(rest) > 1 or (rest and not (rest[0].isdigit() and is_plane_count(int(rest[0])))):
             raise InputError(path, f"line {line!r}: expected a scene folder, optionally followed by a plane count (a positive multiple of {PLANE_MULTIPLE})")
         out.append((name, int(rest[0]) if rest else None))
     return out
