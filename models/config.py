@@ -51,7 +51,7 @@ class ModelConfig:
             if not is_plane_count(d):
                 raise ValueError(f"depth plane count must be a positive multiple of {PLANE_MULTIPLE}, got {d}")
         if self.depth_sampling not in SAMPLINGS:
-            raise ValueError(f"depth sampling must be linear or inverse, got {self.depth_sampling!r}")
+            raise ValueError(f"depth sampling must be {' or '.join(SAMPLINGS)}, got {self.depth_sampling!r}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
