@@ -28,7 +28,7 @@ WAYS = {"sequential, 2 threads": (1, 2), "2 at a time, 1 thread each": (2, 1)}
 
 
 def worker(args) -> dict:
-    from pvamvs.pipeline.infer import ImageCache, InferOptions, infer_view, select_sources
+    from pvamvs.pipeline.infer import ImageCache, InferOptions, infer_view, plan_sources
     from pvamvs.runtime.onnx_model import DepthModel
     from pvamvs.runtime.scene_loader import load_scene
 
@@ -37,11 +37,11 @@ def worker(args) -> dict:
     refs = [int(r) for r in args.refs.split(",")] if args.refs else scene.reference_ids()
     model = DepthModel(args.onnx, threads=threads)
     cache = ImageCache(scene, None)
-    defaults = InferOptions()  # pva-infer's depth sampling and interval
+    defaults = InferOptions()  # pva-infer's depth sampling, interval and sources
     sampling = defaults.depth_sampling or model.info.depth_sampling
 
     def one(ref: int) -> bytes:
-        sources = select_sources(scene.pairs[ref], model.views - 1)[0]
+        sources = plan_sources(scene, ref, model.views - 1, defaults)[0]
         res, _ = infer_view(model, cache, [ref] + sources, 0, sampling, defaults.interval_scale)
         return res.depth.tobytes()
 

@@ -35,7 +35,7 @@ def grid_sample_model(align_corners: int) -> bytes:
     y = helper.make_tensor_value_info("y", TensorProto.FLOAT, None)
     node = helper.make_node("GridSample", ["x", "g"], ["y"], align_corners=align_corners, mode="linear", padding_mode="zeros")
     graph = helper.make_graph([node], "grid_sample", [x, g], [y])
-    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 20)]).SerializeToString()
+    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 20)], ir_version=9).SerializeToString()
 
 
 def sweep_like_grid(rng: np.random.Generator, n: int, h: int, w: int) -> np.ndarray:

@@ -44,7 +44,7 @@ def chain_model(blocks: int) -> bytes:
         nodes, "chains", [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["a", "b"])],
         [helper.make_tensor_value_info(cur, TensorProto.FLOAT, None)], initializer=inits,
     )  # fmt: skip
-    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)]).SerializeToString()
+    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], ir_version=8).SerializeToString()
 
 
 def main() -> None:

@@ -15,7 +15,8 @@ import time
 from pvamvs.core.cli_support import add_debug_flag, run_cli
 from pvamvs.core.errors import InputError
 from pvamvs.core.options import add_option_flags, options_from_args
-from pvamvs.pipeline.options import DemoOptions, InferOptions, ReconstructOptions
+from pvamvs.fusion.mmp import MMPOptions
+from pvamvs.pipeline.options import RUN_MMP_FIELDS, DemoOptions, InferOptions, ReconstructOptions
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_option_flags(p, InferOptions, ["levels"])
     p.add_argument("--onnx", help="model to use instead of the bundled one")
     add_option_flags(p, ReconstructOptions, ["conf", "threads"])
+    add_option_flags(p, MMPOptions, RUN_MMP_FIELDS)
     p.add_argument("--no-report", action="store_true", help="do not write OUT/report.html (cloud in 3D, maps, scores)")
     add_option_flags(p, DemoOptions, ["overwrite"])
     add_debug_flag(p)
@@ -43,7 +45,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         demo = options_from_args(DemoOptions, args, report=not args.no_report)
-        options = ReconstructOptions(infer=InferOptions(levels=args.levels), conf=args.conf, threads=args.threads)
+        options = ReconstructOptions(
+            infer=InferOptions(levels=args.levels), mmp=options_from_args(MMPOptions, args, RUN_MMP_FIELDS), conf=args.conf, threads=args.threads
+        )
     except ValueError as e:
         raise InputError(None, str(e)) from None
     t0 = time.perf_counter()

@@ -15,6 +15,9 @@ from pvamvs.pipeline.options import RUN_FUSION_FIELDS, RUN_MMP_FIELDS, ClusterOp
 from pvamvs.runtime.graph_choice import GRAPH_CHOICES
 from pvamvs.runtime.providers import PROVIDERS
 
+# per-view notes printed at the end; the rest are counted (all of them are in summary.json)
+NOTES_SHOWN = 3
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pva-infer", description="Depth and confidence maps for every view of a calibrated scene (no PyTorch).")
@@ -22,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_scene_flags(p)
     p.add_argument("--onnx", help="model exported by pva-export (default: the bundled model)")
     p.add_argument("-o", "--output", help="output folder (default: ./<scene name>-pva)")
-    add_option_flags(p, InferOptions, ["levels", "depth_sampling", "interval_scale", "max_size", "orient"])
+    add_option_flags(p, InferOptions, ["levels", "depth_sampling", "interval_scale", "min_source_score", "max_size", "orient"])
     p.add_argument("--no-preview", action="store_true", help="do not write OUT/preview/*.png")
     p.add_argument("--no-report", action="store_true", help="do not write OUT/report.html (the run's page: cloud in 3D, maps, summary)")
     p.add_argument("--provider", default="auto", choices=["auto", *PROVIDERS],
@@ -98,9 +101,11 @@ def run(args: argparse.Namespace) -> int:
     if rec.report is not None:
         r = rec.report
         say(f"report {r.path} ({r.bytes / 1e6:.1f} MB, {r.seconds:.1f} s): open it in a browser")
-    for v in result.views:
-        if v.note:
-            say(f"view {v.ref}: {v.note}")
+    noted = [v for v in result.views if v.note]
+    for v in noted[:NOTES_SHOWN]:
+        say(f"view {v.ref}: {v.note}")
+    if len(noted) > NOTES_SHOWN:
+        say(f"{len(noted) - NOTES_SHOWN} more views with a note (summary.json: views[].note)")
     for ref, why in result.skipped.items():
         say(f"view {ref} skipped: {why}")
     return 0

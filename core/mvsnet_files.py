@@ -95,7 +95,15 @@ def read_cam_file(path: str | os.PathLike) -> Camera:
 
 
 def read_pair_file(path: str | os.PathLike) -> dict[int, list[int]]:
-    """``pair.txt``: a count, then per view its id and ``n  id score  id score ...``."""
+    """``pair.txt``: a count, then per view its id and ``n  id score  id score ...``;
+    the source ids per view, in the file's order (:func:`read_scored_pair_file` keeps
+    the scores)."""
+    return {ref: [s for s, _ in srcs] for ref, srcs in read_scored_pair_file(path).items()}
+
+
+def read_scored_pair_file(path: str | os.PathLike) -> dict[int, list[tuple[int, float]]]:
+    """``pair.txt`` as :func:`write_pair_file` takes it: per view, its (source id,
+    view-selection score) pairs in the file's order."""
     path = os.fspath(path)
     try:
         with open(path, "r", encoding="utf-8", errors="replace") as f:
@@ -119,17 +127,18 @@ def read_pair_file(path: str | os.PathLike) -> dict[int, list[int]]:
         return value
 
     count = take_int("view count")
-    pairs: dict[int, list[int]] = {}
+    pairs: dict[int, list[tuple[int, float]]] = {}
     for _ in range(count):
         ref = take_int("reference view id")
         n = take_int(f"source count for view {ref}")
         srcs = []
         for _ in range(n):
-            srcs.append(take_int(f"source id for view {ref}"))
+            src = take_int(f"source id for view {ref}")
             if pos >= len(tokens):
                 raise InputError(path, f"pair file ends early (score for view {ref})")
             if not _is_float(tokens[pos]):
                 raise InputError(path, f"non-numeric score {tokens[pos][:20]!r} for view {ref}")
+            srcs.append((src, float(tokens[pos])))
             pos += 1
         if ref in pairs:
             raise InputError(path, f"view {ref} is listed twice")

@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from pvamvs.export.onnx_export import export_onnx
     from pvamvs.models.checkpoint import load_checkpoint
 
-    out = args.output or os.path.splitext(args.checkpoint)[0] + ".onnx"
+    out = args.output or default_output(args.checkpoint)
     graphs = ["planes", "reference"] if args.graph == "both" else [args.graph]
     outs = {g: (out if i == 0 else companion_path(out, g)) for i, g in enumerate(graphs)}
     for path in outs.values():
@@ -132,6 +132,11 @@ def say_checks(what: str, checks, against: str = "verified against torch") -> No
             f">0.5 agreement {c.confidence_mask_agreement:.4f}",
             file=sys.stderr,
         )
+
+
+def default_output(checkpoint: str) -> str:
+    """Where pva-export writes without ``-o``: the checkpoint's name with .onnx."""
+    return os.path.splitext(checkpoint)[0] + ".onnx"
 
 
 def main(argv=None) -> int:

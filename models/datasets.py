@@ -20,8 +20,9 @@ Layouts:
 * :class:`BlendedMVSDataset` - ``<pid>/blended_images``, ``<pid>/cams`` (with
   ``pair.txt``), ``<pid>/rendered_depth_maps`` at full resolution.
 
-Sources are the first N-1 of the reference's pair list (cycled when fewer,
-as ``pva-infer`` does). The depth range is the cam file's ``depth_min`` to
+Sources are chosen by ``pva-infer``'s rule (:mod:`pvamvs.core.source_choice`): the
+first N-1 of the reference's pair list scoring at least ``min_source_score`` of its
+best (0, the default: the first N-1 whatever their scores), cycled when fewer. The depth range is the cam file's ``depth_min`` to
 ``depth_min + D_file * interval * interval_scale`` (``D_file`` = the cam file's plane
 count, else ``default_depth_num``), sampled with D planes linearly or in inverse depth
 exactly as the runtime samples them. Every file a sample needs is checked when
@@ -40,19 +41,13 @@ from pvamvs.core.camera import Camera
 from pvamvs.core.errors import InputError
 from pvamvs.core.hypotheses import depth_hypotheses
 from pvamvs.core.images import load_image
-from pvamvs.core.mvsnet_files import find_image, read_cam_file, read_pair_file
+from pvamvs.core.mvsnet_files import find_image, read_cam_file, read_scored_pair_file
 from pvamvs.core.pfm import read_pfm
+from pvamvs.core.source_choice import select_sources
 from pvamvs.models.config import PLANE_MULTIPLE, is_plane_count
 
 STRIDE = 4  # network depth maps are 1/4 of the image
 SIZE_MULTIPLE = 32
-
-
-def select_sources(pairs: list[int], num: int) -> list[int]:
-    """The first ``num`` sources, cycled when fewer (``pva-infer``'s rule)."""
-    if not pairs:
-        return []
-    return [pairs[i % len(pairs)] for i in range(num)]
 
 
 @dataclass(frozen=True)
@@ -153,6 +148,7 @@ class MVSDataset(Dataset):
         seed: int = 0,
         interval_scale: float = 1.0,
         default_depth_num: int = 192,
+        min_source_score: float = 0.0,
     ):
         if n_views < 2:
             raise ValueError(f"n_views must be >= 2, got {n_views}")
@@ -166,6 +162,7 @@ class MVSDataset(Dataset):
         self.seed = seed
         self.interval_scale = interval_scale
         self.default_depth_num = default_depth_num
+        self.min_source_score = min_source_score
         self.epoch = 0
         self.specs: list[SampleSpec] = []
 
@@ -252,10 +249,12 @@ class MVSDataset(Dataset):
             "mask": valid.astype(np.float32),
         }
 
-    def _views(self, pairs: dict[int, list[int]], pair_path: str) -> list[tuple[int, list[int]]]:
+    def _views(self, pairs: dict[int, list[tuple[int, float]]], pair_path: str) -> list[tuple[int, list[int]]]:
+        """Each reference with its N-1 sources, chosen as ``pva-infer`` chooses them."""
         out = []
         for ref in sorted(pairs):
-            srcs = select_sources(pairs[ref], self.n_views - 1)
+            ids, scores = [s for s, _ in pairs[ref]], [sc for _, sc in pairs[ref]]
+            srcs = select_sources(ids, self.n_views - 1, scores, self.min_source_score)[0]
             if srcs:
                 out.append((ref, srcs))
         if not out:
@@ -283,7 +282,7 @@ class SyntheticDataset(MVSDataset):
             if not os.path.isdir(scene):
                 raise InputError(scene, "no such scene folder")
             pair_path = _require(os.path.join(scene, "pair.txt"), "pair file")
-            for ref, srcs in self._views(read_pair_file(pair_path), pair_path):
+            for ref, srcs in self._views(read_scored_pair_file(pair_path), pair_path):
                 ids = [ref] + srcs
                 imgs = []
                 for v in ids:
@@ -305,7 +304,7 @@ class DTUDataset(MVSDataset):
         root = os.fspath(root)
         list_file = list_file or os.path.join(root, "lists", "train.txt")
         pair_path = _require(os.path.join(root, "Cameras", "pair.txt"), "pair file")
-        views = self._views(read_pair_file(pair_path), pair_path)
+        views = self._views(read_scored_pair_file(pair_path), pair_path)
         cam = lambda v: _require(os.path.join(root, "Cameras", "train", f"{v:08d}_cam.txt"), f"cam file for view {v}")  # noqa: E731
         for scan in read_list(list_file):
             rect = os.path.join(root, "Rectified", f"{scan}_train")
@@ -344,7 +343,7 @@ class BlendedMVSDataset(MVSDataset):
         for pid in read_list(list_file):
             scene = os.path.join(root, pid)
             pair_path = _require(os.path.join(scene, "cams", "pair.txt"), "pair file")
-            for ref, srcs in self._views(read_pair_file(pair_path), pair_path):
+            for ref, srcs in self._views(read_scored_pair_file(pair_path), pair_path):
                 ids = [ref] + srcs
                 imgs = [_require(os.path.join(scene, "blended_images", f"{v:08d}.jpg"), f"image of view {v}") for v in ids]
                 cams = [_require(os.path.join(scene, "cams", f"{v:08d}_cam.txt"), f"cam file for view {v}") for v in ids]

@@ -61,6 +61,9 @@ class TrainOptions:
     val_list: str | None = option(None, "validation list file (synthetic default <root>/val.txt)")
     arch: str = option("vamvsnet", "network", choices=ARCHS)
     views: int = option(3, "N, reference included", Rule(int, 2))
+    # 0 by default so that the recorded runs (docs/training.md) train on the samples they did
+    min_source_score: float = option(0.0, "use only sources scoring at least this fraction of the view's best, repeated to fill N-1, "
+                                     "as pva-infer does by default with 0.05 (0: the first N-1)", NONNEG)
     depths: int = option(48, "D, depth planes of validation and of the checkpoint", POSITIVE_INT)
     # Over one cam file's range, fewer planes lie further apart in pixels: at D=192 a
     # source pixel moves about 0.05 px per plane at 1/4 scale in the 192x160 training
@@ -108,7 +111,7 @@ class TrainOptions:
 
 
 FLAG_GROUPS = {
-    "data": ["train_data", "train_list", "val_data", "val_list", "data_format", "size", "val_size", "interval_scale", "augment", "val_samples"],
+    "data": ["train_data", "train_list", "val_data", "val_list", "data_format", "size", "val_size", "interval_scale", "min_source_score", "augment", "val_samples"],
     "model": ["arch", "views", "depths", "train_depths", "depth_sampling", "gate_norm"],
     "schedule": ["epochs", "lr", "lr_decay", "weight_decay", "batch_size", "steps_per_epoch", "seed"],
     "run": ["out_dir", "resume", "ce_weight", "off_surface_weight", "on_surface_weight", "on_surface_scope", "bn_eval", "init",
@@ -167,6 +170,7 @@ def build_dataset(opts: TrainOptions, data: str, list_file: str | None, train: b
         augment=Augment() if (train and opts.augment) else None,
         seed=opts.seed,
         interval_scale=opts.interval_scale,
+        min_source_score=opts.min_source_score,
     )
     if list_file is not None and not os.path.isfile(list_file):
         raise InputError(list_file, "no such list file")

@@ -1,8 +1,10 @@
 """Whole-scene inference: scene -> per-view inputs -> network -> depth maps on disk.
 
-Source rule: each reference uses the first N-1 sources of its pair list. A view
-with fewer (but at least one) repeats its sources in order to fill the N-1
-slots; a view with none is skipped. Both are reported in the summary.
+Source rule (:mod:`pvamvs.core.source_choice`): each reference uses the first N-1
+sources of its pair list that score at least ``min_source_score`` times its best
+source's view-selection score, repeated to fill N-1 when fewer; a view with none
+is skipped. Both are reported in the summary. The fusion's geometric check still
+uses every listed source.
 
 Output layout (view ids as ``%08d``)::
 
@@ -32,6 +34,7 @@ from pvamvs.core.mvsnet_files import read_cam_file, write_cam, write_pair_file
 from pvamvs.core.onnx_contract import FEATURE_STRIDE
 from pvamvs.core.pfm import read_pfm, write_pfm
 from pvamvs.core.progress import Progress
+from pvamvs.core.source_choice import select_sources
 from pvamvs.pipeline.options import InferOptions
 from pvamvs.pipeline.preview import preview_panel, write_preview
 from pvamvs.pipeline.resume import (
@@ -75,14 +78,16 @@ class SceneResult:
     maps: dict[int, dict[int, tuple[np.ndarray, np.ndarray, Camera]]] = field(default_factory=dict)
 
 
-def select_sources(pairs: list[int], num: int) -> tuple[list[int], str]:
-    """The first ``num`` sources; fewer are cycled (see module docstring)."""
-    if not pairs:
-        return [], "no source views"
-    if len(pairs) >= num:
-        return pairs[:num], ""
-    chosen = [pairs[i % len(pairs)] for i in range(num)]
-    return chosen, f"only {len(pairs)} sources, repeated to fill {num}"
+def source_scores(scene: Scene, ref: int) -> list[float] | None:
+    """The view-selection score of each of ``scene.pairs[ref]``, None where unknown."""
+    known = dict((scene.pair_scores or {}).get(ref, []))
+    srcs = scene.pairs.get(ref, [])
+    return [known[s] for s in srcs] if srcs and all(s in known for s in srcs) else None
+
+
+def plan_sources(scene: Scene, ref: int, num: int, options: InferOptions) -> tuple[list[int], str]:
+    """The network's sources for ``ref`` under ``options.min_source_score``."""
+    return select_sources(scene.pairs[ref], num, source_scores(scene, ref), options.min_source_score)
 
 
 def map_folders(out_dir: str, level: int, levels: int) -> list[str]:
@@ -224,6 +229,7 @@ def run_shape(model: DepthModel, scene: Scene, levels: int, max_size: int | None
     refs = [r for r in scene.reference_ids() if scene.pairs[r]]
     if not refs:
         return None
+    # every view the first N-1 sources name (an upper bound where weak sources are left out)
     used = set(refs) | {s for r in refs for s in select_sources(scene.pairs[r], model.views - 1)[0]}
     sizes = {v: scene.views[v].camera.size or image_size(scene.views[v].image_path) for v in used}
     capped = {v: capped_size(*sizes[v], max_size) for v in used}
@@ -292,7 +298,7 @@ def plan_scene(model: DepthModel, scene: Scene, out_dir: str, options: InferOpti
     sampling = options.depth_sampling or model.info.depth_sampling
     num_src = model.views - 1
     refs = scene.reference_ids()
-    plan = {ref: select_sources(scene.pairs[ref], num_src) for ref in refs}
+    plan = {ref: plan_sources(scene, ref, num_src, options) for ref in refs}
     most = max((len(scene.pairs[r]) for r in refs), default=0)
     if most == 0:
         raise InputError(scene.root, "no view of the scene has a source view to match against")

@@ -12,7 +12,8 @@ from typing import TYPE_CHECKING
 
 from pvamvs.core.cli_support import available_cpus
 from pvamvs.core.hypotheses import SAMPLINGS
-from pvamvs.core.options import FINITE, NONNEG_INT, POSITIVE, POSITIVE_INT, Rule, SizeRule, check_options, option
+from pvamvs.core.options import FINITE, NONNEG, NONNEG_INT, POSITIVE, POSITIVE_INT, Rule, SizeRule, check_options, option
+from pvamvs.core.source_choice import MIN_SOURCE_SCORE
 from pvamvs.fusion.filter_fuse import FusionOptions
 from pvamvs.fusion.mmp import MMPOptions
 from pvamvs.synthetic.composition import MIXES
@@ -28,6 +29,8 @@ class InferOptions:
     depth_sampling: str | None = option(None, "hypothesis sampling (default: the model's)", choices=SAMPLINGS)
     interval_scale: float = option(1.0, "MVSNet interval scale: interval = file interval * S", POSITIVE)
     max_size: int | None = option(None, "cap the longest image side (pixels) before the network", Rule(int, 32))
+    min_source_score: float = option(MIN_SOURCE_SCORE, "use only sources whose view-selection score is at least this fraction of the view's best "
+                                     "(the rest repeated to fill N-1; 0: the first N-1, as the public code)", NONNEG)
     orient: str = option("auto", "turn views in quarter turns so that the scene's up (from the cameras) is up in the image "
                          "before the network, maps turned back exactly (auto), or run them as they are (none)", choices=("auto", "none"))
     overwrite: bool = option(False, "replace outputs that already exist")

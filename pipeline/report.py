@@ -288,11 +288,11 @@ def _mark_weak(views: list[ViewData]) -> None:
         for v in done:
             if v.depth_error is not None and v.depth_error > 2 * median:
                 v.weak.append(f"depth error {v.depth_error:.2%} (median {median:.2%})")
+    # A view's note (sources left out or repeated) is shown with it, not counted as weak:
+    # in a sparse ring every view has one.
     for v in views:
         if v.skipped:
             v.weak.append(f"skipped: {v.skipped}")
-        elif v.note:
-            v.weak.append(v.note)
 
 
 # ----------------------------------------------------------------------------- figures
@@ -479,6 +479,7 @@ table{border-collapse:collapse}
 .views tr.weak td{background:#fff3f2}
 .num,.nw{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}.nw{text-align:left}
 .flag{color:#c0392b;font-size:12px}
+.note{color:#666;font-size:12px}
 .weaklist li{margin:2px 0}
 .none{color:#8a929e;font-style:italic}
 code{font-size:12.5px}
@@ -585,6 +586,8 @@ def _views_html(run: RunData, height: int) -> str:
             return f'<img src="{uri}" alt="{what} of view {v.ref}">' if uri else f'<span class="none">no {what}</span>'
 
         flag = "".join(f'<div class="flag">{_e(w)}</div>' for w in v.weak)
+        if v.note and not v.skipped:
+            flag += f'<div class="note">{_e(v.note)}</div>'
         cells = [f"<b>{v.ref}</b><br><small>{_e(v.name)}</small>{flag}"]
         if v.skipped:
             cells += ['<span class="none">skipped</span>'] + [""] * (len(head) - 2)

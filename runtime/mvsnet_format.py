@@ -5,7 +5,7 @@ import os
 
 from pvamvs.core.errors import InputError
 from pvamvs.core.images import image_size
-from pvamvs.core.mvsnet_files import find_image, read_cam_file, read_pair_file
+from pvamvs.core.mvsnet_files import find_image, read_cam_file, read_scored_pair_file
 from pvamvs.runtime.scene import Scene, View
 
 
@@ -25,7 +25,8 @@ def read_mvsnet_scene(root: str | os.PathLike) -> Scene:
     pair_path = os.path.join(root, "pair.txt")
     if not os.path.isfile(pair_path):
         raise InputError(pair_path, "missing pair file")
-    pairs = read_pair_file(pair_path)
+    scored = read_scored_pair_file(pair_path)
+    pairs = {ref: [s for s, _ in srcs] for ref, srcs in scored.items()}
     if not pairs:
         raise InputError(pair_path, "pair file lists no views")
     ids = sorted(set(pairs) | {s for srcs in pairs.values() for s in srcs})
@@ -40,4 +41,4 @@ def read_mvsnet_scene(root: str | os.PathLike) -> Scene:
         if img is None:
             raise InputError(os.path.join(img_dir, f"{vid:08d}.*"), f"missing image for view {vid} named in pair.txt")
         views[vid] = View(vid, img, read_cam_file(cam_path).with_size(image_size(img)))
-    return Scene(root=root, views=views, pairs=pairs, format="mvsnet")
+    return Scene(root=root, views=views, pairs=pairs, format="mvsnet", pair_scores=scored)

@@ -36,7 +36,9 @@ class Scene:
     format: str = "mvsnet"
     notes: list[str] = field(default_factory=list)
     points: np.ndarray | None = None
-    pair_scores: dict[int, list[tuple[int, float]]] | None = None  # when pairs were selected here
+    # the view-selection score of each (ref, source), where known: pair.txt's, or the
+    # MVSNet score when pairs were selected here
+    pair_scores: dict[int, list[tuple[int, float]]] | None = None
 
     def reference_ids(self) -> list[int]:
         return [v for v in self.pairs if v in self.views]

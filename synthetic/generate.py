@@ -64,8 +64,9 @@ def generate_scenes(
     """One scene folder per seed; the rig of each is drawn from the seed.
 
     A folder that already has its ``scene.json`` (written last) is kept, so an
-    interrupted run can be restarted. Returns the folder names written to
-    ``out_root/<split>.txt``.
+    interrupted run can be restarted. ``out_root/<split>.txt`` keeps the complete
+    scenes it listed and adds this call's after them, so that calls with other
+    seeds add to a split rather than replace it. Returns the names it lists.
     """
     out_root = os.fspath(out_root)
     os.makedirs(out_root, exist_ok=True)
@@ -79,8 +80,21 @@ def generate_scenes(
             continue
         rig = str(np.random.default_rng([seed, 99]).choice(list(rigs), p=p / p.sum()))
         generate_scene(path, seed, rig=rig, overwrite=True, **kwargs)
-    write_bytes_atomic(os.path.join(out_root, f"{split}.txt"), ("\n".join(names) + "\n").encode())
+    list_path = os.path.join(out_root, f"{split}.txt")
+    listed = _listed_scenes(out_root, list_path)
+    seen = set(listed)
+    names = listed + [n for n in dict.fromkeys(names) if n not in seen]
+    write_bytes_atomic(list_path, ("\n".join(names) + "\n").encode())
     return names
+
+
+def _listed_scenes(out_root: str, list_path: str) -> list[str]:
+    """The names ``list_path`` lists whose folder holds a complete scene (none without the file)."""
+    if not os.path.isfile(list_path):
+        return []
+    with open(list_path, encoding="utf-8", errors="replace") as f:
+        names = [line.strip() for line in f if line.strip()]
+    return [n for n in dict.fromkeys(names) if os.path.isfile(os.path.join(out_root, n, "scene.json"))]
 
 
 def generate_dtu_layout(

@@ -131,7 +131,8 @@ def test_onnx_without_metadata_and_too_many_views(model, tmp_path):
                           [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
                           [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])])
     plain = tmp_path / "plain.onnx"
-    onnx.save(helper.make_model(g), str(plain))
+    # opset and IR version fixed: onnx's defaults run ahead of what onnxruntime loads
+    onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)], ir_version=8), str(plain))
     assert_clean_error(infer(plain, scene, tmp_path / "o"), "pva-infer", plain, "metadata lacks pva.arch")
     small = write_scene(tmp_path / "two", n_views=2)
     # Too few sources for N: run with sources repeated, and say so in one line.

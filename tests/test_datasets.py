@@ -133,3 +133,16 @@ def test_missing_files_are_named(scene_root, tmp_path):
     with pytest.raises(InputError) as e:
         DTUDataset(tmp_path, n_views=3, depth_num=16)
     assert e.value.path.endswith("pair.txt")
+
+
+def test_training_chooses_sources_by_pva_infers_rule(tmp_path):
+    root = tmp_path / "data"
+    generate_scene(root / "scene_a", seed=3, n_views=4, size=SIZE, depth_num=16, ss=1)
+    (root / "train.txt").write_text("scene_a\n")
+    # view 0's last source scores 1e-4 of its best
+    (root / "scene_a" / "pair.txt").write_text("1\n0\n3 1 2.0 2 1.5 3 0.0002\n")
+    first = SyntheticDataset(root, n_views=4, depth_num=16)
+    kept = SyntheticDataset(root, n_views=4, depth_num=16, min_source_score=0.05)
+    name = lambda p: int(p.rsplit("/", 1)[1].split(".")[0])  # noqa: E731
+    assert [name(p) for p in first.specs[0].images] == [0, 1, 2, 3]
+    assert [name(p) for p in kept.specs[0].images] == [0, 1, 2, 1]

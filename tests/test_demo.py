@@ -27,6 +27,11 @@ def test_demo_runs_and_reports_metrics(tmp_path):
     assert (out / "reconstruction" / "preview" / "00000000.png").exists()
     again = run_cmd("pva-demo", "--onnx", str(tmp_path / "m.onnx"), "-o", str(out), check=False)
     assert again.returncode == 2 and "--overwrite" in again.stderr
+    # MMP's thresholds reach the run: replacing every level-0 pixel below 1.0 replaces more
+    replaced = json.loads((out / "reconstruction" / "summary.json").read_text())["fusion"]["mmp_replaced_pixels"]
+    flags = ["--views", "4", "--size", "128x96", "--levels", "2", "--mix", "holdout", "--rig", "walk", "--no-report", "--overwrite"]
+    run_cmd("pva-demo", "--onnx", str(tmp_path / "m.onnx"), "-o", str(out), *flags, "--mmp-low", "1.0", "--mmp-high", "0.0")
+    assert json.loads((out / "reconstruction" / "summary.json").read_text())["fusion"]["mmp_replaced_pixels"] > replaced
 
 
 def test_bundled_demo_meets_its_recorded_numbers(tmp_path):

@@ -33,6 +33,8 @@ def test_band_8_file_keeps_the_depth_and_sums_eight_planes(tmp_path):
     feeds = example_inputs(3, 16, 64, 96, seed=1)
     a, b = _run(four, feeds), _run(eight, feeds)
     np.testing.assert_array_equal(a["depth"], b["depth"])
+    meta = ort.InferenceSession(eight, providers=["CPUExecutionProvider"]).get_modelmeta().custom_metadata_map
+    assert meta["pva.conf_band"] == "8" and meta["pva.views"] == "3"
     with torch.no_grad():
         prob = net(*(torch.from_numpy(feeds[k]) for k in ("images", "src_rot", "src_trans", "depth_values")))["prob"]
     np.testing.assert_allclose(b["confidence"], photometric_confidence(prob, band=8).numpy(), atol=1e-4)

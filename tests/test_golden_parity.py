@@ -7,7 +7,7 @@ from support import run_cmd, shared_path
 
 from pvamvs.core.pfm import read_pfm
 
-FLAGS = ["--levels", "1", "--depth-sampling", "linear", "--interval-scale", "1", "--no-fusion", "--orient", "none"]
+FLAGS = ["--levels", "1", "--depth-sampling", "linear", "--interval-scale", "1", "--min-source-score", "0", "--no-fusion", "--orient", "none"]
 
 
 def assert_parity(ours_dir, golden_dir, view_ids):

@@ -1,6 +1,7 @@
 """OUT/report.html without a browser: what the page holds, its subsample, its errors."""
 from __future__ import annotations
 
+import html
 import json
 from html.parser import HTMLParser
 from pathlib import Path
@@ -106,12 +107,16 @@ def test_weak_and_skipped_views_are_named_and_drawn_apart(tmp_path):
     out = fake_run(tmp_path, n_views=5, weak_view=2)
     summary = json.loads((out / "summary.json").read_text())
     summary["skipped"] = {"5": "no source views"}
+    # a note on the sources is shown with its view, which stays a camera like the others
+    note = "source 4 scored under 5% of the best one's; 3 used, repeated to fill 4"
+    summary["views"][3]["note"] = note
     (out / "summary.json").write_text(json.dumps(summary))
     run = read_run(out)
     weak = {v.ref: v.weak for v in run.views if v.weak}
     assert list(weak) == [2, 5] and weak[5] == ["skipped: no source views"]
     assert any(w.startswith("confident 0%") for w in weak[2]) and any(w.startswith("fused points 10") for w in weak[2])
     page = Path(write_report(out).path).read_text()
+    assert f'<div class="note">{html.escape(note)}</div>' in page
     assert 'href="#view-2"' in page and 'href="#view-5"' in page and "weak views (1)" in page and "cameras (4)" in page
     assert len(parse(page).images) == 15  # the skipped view has no maps
 

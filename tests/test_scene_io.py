@@ -7,7 +7,7 @@ from pvamvs.core.camera import Camera, relative_projection
 from pvamvs.core.errors import InputError
 from pvamvs.core.hypotheses import depth_hypotheses
 from pvamvs.core.images import load_image
-from pvamvs.core.mvsnet_files import format_cam, read_cam_file, read_pair_file
+from pvamvs.core.mvsnet_files import format_cam, read_cam_file, read_pair_file, read_scored_pair_file, write_pair_file
 from pvamvs.core.pfm import read_pfm, write_pfm
 from pvamvs.runtime.mvsnet_format import read_mvsnet_scene
 
@@ -90,6 +90,14 @@ def test_pair_file(tmp_path):
     p.write_text("1\n0\n1 1 abc\n")
     with pytest.raises(InputError, match="non-numeric score"):
         read_pair_file(p)
+
+
+def test_pair_file_scores_read_back_as_written(tmp_path):
+    p = tmp_path / "pair.txt"
+    pairs = {0: [(2, 0.25), (1, 3.7e-4)], 1: [(0, 12.5)], 2: []}
+    write_pair_file(p, pairs)
+    assert read_scored_pair_file(p) == pairs
+    assert read_pair_file(p) == {0: [2, 1], 1: [0], 2: []}
 
 
 def test_images_grey_rgba_16bit_are_rgb_unit_range(tmp_path):

@@ -12,7 +12,7 @@ from pvamvs.core.camera import Camera
 from pvamvs.core.pfm import read_pfm
 from pvamvs.core.view_score import mvsnet_angle_score as angle_weight
 from pvamvs.runtime.mvsnet_format import read_mvsnet_scene
-from pvamvs.synthetic import generate_dtu_layout, generate_scene, gt_points, render_scene, scene_gt_points
+from pvamvs.synthetic import generate_dtu_layout, generate_scene, generate_scenes, gt_points, render_scene, scene_gt_points
 from pvamvs.synthetic.__main__ import main as synth_main
 from pvamvs.synthetic.composition import SceneContent
 from pvamvs.synthetic.pairs import sample_points
@@ -200,6 +200,18 @@ def test_gt_points_lie_on_the_depth_maps(tmp_path, small_scene):
     np.testing.assert_allclose(z, small_scene.depths[0][::4, ::4].ravel(), rtol=1e-9)
     generate_scene(tmp_path / "s", seed=7, n_views=4, size=SMALL, ss=1)
     np.testing.assert_allclose(scene_gt_points(tmp_path / "s", step=4), pts, rtol=1e-6)
+
+
+def test_a_later_call_adds_to_the_split_list(tmp_path):
+    small = dict(n_views=3, size=(64, 48), depth_num=8, ss=1)
+    assert generate_scenes(tmp_path, [3, 1], **small) == ["scene_000003", "scene_000001"]
+    # other seeds, then one already there: the list grows, in order, without repeats
+    assert generate_scenes(tmp_path, [2, 3], **small) == ["scene_000003", "scene_000001", "scene_000002"]
+    assert (tmp_path / "train.txt").read_text().split() == ["scene_000003", "scene_000001", "scene_000002"]
+    # a listed scene that is no longer complete drops out; another split has its own list
+    (tmp_path / "scene_000001" / "scene.json").unlink()
+    assert generate_scenes(tmp_path, [2], split="val", **small) == ["scene_000002"]
+    assert generate_scenes(tmp_path, [2], **small) == ["scene_000003", "scene_000002"]
 
 
 def test_dtu_layout_shares_one_rig(tmp_path):

@@ -25,6 +25,7 @@ import numpy as np
 from pvamvs.core.cli_support import image_size
 from pvamvs.core.progress import Progress
 from pvamvs.fusion.filter_fuse import FusionOptions
+from pvamvs.fusion.mmp import LOW_SHARE, MMPOptions
 from pvamvs.pipeline.demo import score
 from pvamvs.pipeline.fuse import fuse_result
 from pvamvs.pipeline.infer import InferOptions, infer_scene
@@ -43,6 +44,8 @@ def main() -> int:
     p.add_argument("--scenes", help="comma list of scene folders already generated (e.g. by training/generate_real.sh), scored instead of --cases")
     p.add_argument("--confs", default="0.9,0.8,0.7,0.6,0.5,0.4,0.3")
     p.add_argument("--size", type=image_size(), default=(320, 256), help="WxH of the --cases scenes (default 320x256, pva-demo's); a real capture's planes lie further apart in pixels than a small render's (training/plane_spacing.py)")
+    p.add_argument("--mmp-low-share", type=float, default=LOW_SHARE,
+                   help=f"MMP replaces level-k pixels with confidence below this share of each threshold (default {LOW_SHARE:.4g}, MMP's; 1: every pixel under the threshold)")
     p.add_argument("--slack", type=float, default=0.002)
     p.add_argument("--threads", type=int, default=0)
     args = p.parse_args()
@@ -71,7 +74,8 @@ def main() -> int:
             result = infer_scene(model, scene, os.path.join(tmp, "rec"), InferOptions(levels=3, overwrite=True),
                                  Progress(len(scene.reference_ids())))
             for c in confs:
-                rep = fuse_result(result, scene, os.path.join(tmp, "fused.ply"), FusionOptions(conf=c))
+                mmp = MMPOptions(eps_low=args.mmp_low_share * c)
+                rep = fuse_result(result, scene, os.path.join(tmp, "fused.ply"), FusionOptions(conf=c), mmp)
                 m = score(folder, result, rep.xyz)["cloud"] or {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
                 fscores[c].append(m["fscore"])
                 print(f"{seed} {mix} {rig}{' ' + camera[0] if camera else ''} conf > {c:g}: {rep.points} points, P {m['precision']:.3f} R {m['recall']:.3f} F {m['fscore']:.3f}", flush=True)
