@@ -1,10 +1,12 @@
 """What fp16 changes: an fp32 model and its fp16 copy on the same synthetic scenes.
 
-    python bench/bench_fp16.py                              # the bundled model, seeds 100100-100102
+    python bench/bench_fp16.py --fp16 B16.onnx              # the bundled model and its fp16 export, seeds 100100-100102
     python bench/bench_fp16.py --onnx M.onnx --seeds 100100 --provider cuda
 
 Converts ``--onnx`` (default: the bundled model) with ``pva-export M.onnx
---precision fp16``'s library path unless ``--fp16`` names a converted file, then
+--precision fp16``'s library path unless ``--fp16`` names a converted file (a graph
+that keeps its loops, as the bundled one does, converts only from its checkpoint:
+``pva-export CKPT --precision fp16``), then
 runs ``pva-demo``'s path (10 views of 320x256, 3 levels, the model's fusion
 threshold) with each model on each seed. Prints, per seed and over all: the
 median and 90th percentile of |d16 - d32| / d32 over every level-0 depth pixel,
@@ -59,7 +61,11 @@ def main(argv=None) -> int:
             from pvamvs.export.onnx_export import convert_onnx_to_fp16
 
             fp16 = os.path.join(tmp, "model-fp16.onnx")
-            convert_onnx_to_fp16(fp32, fp16)
+            try:
+                convert_onnx_to_fp16(fp32, fp16)
+            except ValueError as e:  # a graph with loops: the conversion needs the checkpoint
+                print(f"bench_fp16.py: error: {fp32}: {e}; then pass it as --fp16", file=sys.stderr)
+                return 2
         rows, all_rel = [], []
         for seed in (int(s) for s in args.seeds.split(",")):
             s32, d32 = run_demo(fp32, seed, os.path.join(root, f"fp32-{seed}"), args.provider)

@@ -14,14 +14,20 @@ def _tool():
     return training_tool("against_bundled")
 
 
-def test_the_rule_needs_every_case_not_lower_and_one_higher():
-    better = _tool().better_everywhere
-    assert better([(0.80, 0.79), (0.70, 0.70)], None)
-    assert not better([(0.70, 0.70)], None)  # the same model is not better
-    assert not better([(0.90, 0.79), (0.69, 0.70)], None)  # one lower case is enough to refuse
+def test_the_rule_allows_noise_on_a_scene_but_no_loss_on_the_mean_or_the_temple():
+    passes = _tool().passes
+    assert passes([(0.80, 0.79), (0.70, 0.70)], None)
+    assert not passes([(0.70, 0.70)], None)  # the same model is not better
+    assert not passes([], None)
+    assert passes([(0.82, 0.79), (0.695, 0.70)], None)  # a scene within the tolerance, the mean higher
+    assert not passes([(0.90, 0.79), (0.68, 0.70)], None)  # a scene 0.02 lower is enough to refuse
+    assert not passes([(0.82, 0.79), (0.695, 0.70)], None, tolerance=0)  # the strict rule: none lower
+    assert not passes([(0.794, 0.79), (0.695, 0.70)], None)  # each within the tolerance, the mean lower
     temple_up, temple_down = ((20_000, 0.995), (17_000, 0.943)), ((20_000, 0.940), (17_000, 0.943))
-    assert better([(0.70, 0.70)], temple_up)  # equal synthetic scores, more and cleaner temple points
-    assert not better([(0.80, 0.79)], temple_down)  # more points, but a lower share near the box
+    assert passes([(0.70, 0.70)], temple_up)  # equal synthetic scores, more and cleaner temple points
+    assert passes([(0.705, 0.70), (0.696, 0.70)], temple_up)
+    assert not passes([(0.80, 0.79)], temple_down)  # more points, but a lower share near the box
+    assert not passes([(0.69, 0.70)], temple_up)  # a better temple does not buy a lower mean
 
 
 def test_recorded_cases_follow_the_records_keys():
@@ -44,7 +50,7 @@ def test_the_bundled_model_against_a_lowered_record(tmp_path, capsys):
     out = capsys.readouterr().out.splitlines()
     new = float(out[1].split()[3])
     assert abs(new - recorded) < 0.01  # pva-demo reproduces the bundled model's recorded score
-    assert out[-1].endswith("better on every case: yes")
+    assert out[-1].endswith("passes the rule: yes")
 
 
 def test_bad_input_is_one_line(tmp_path, capsys):

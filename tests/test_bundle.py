@@ -1,4 +1,4 @@
-"""training/bundle.py: the bundled model is replaced only by one better on every recorded case."""
+"""training/bundle.py: the bundled model is replaced only by one that passes the re-bundling rule."""
 from __future__ import annotations
 
 import json
@@ -31,7 +31,7 @@ def test_an_untrained_model_is_refused_and_replaces_it_only_when_forced(tmp_path
     args = [str(tmp_path / "m.ckpt"), "--seeds", "100100", "--holdout-seeds", "", "--data-dir", str(data)]
 
     assert training_tool("bundle").main(args) == 1
-    assert "not better than the bundled model on every case (F lower on: 100100" in capsys.readouterr().err
+    assert "does not pass the re-bundling rule (F lower by more than 0.01 on: 100100" in capsys.readouterr().err
     assert {p.name: file_sha256(str(p)) for p in data.iterdir()} == before  # nothing written, no staging folder left
 
     assert training_tool("bundle").main([*args, "--force"]) == 0

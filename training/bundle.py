@@ -1,7 +1,7 @@
 """Export a trained checkpoint as the bundled default model and record how it was made.
 
     python training/bundle.py CKPT [--views 5] [--depths 192] [--fusion-conf 0.5] [--seeds 100100,...] [--holdout-seeds 100110,...]
-        [--temple SCENE --bbox X0 Y0 Z0 X1 Y1 Z1] [--force]
+        [--temple SCENE --bbox X0 Y0 Z0 X1 Y1 Z1] [--tolerance F] [--force]
 
 Writes ``runtime/data/default.onnx`` and ``runtime/data/default.json`` (the
 checkpoint's epoch, config and validation numbers, the training commands, and
@@ -9,10 +9,11 @@ pva-demo's scores, run with the exported model: each ``--seeds`` scene of the
 ``demo`` mix, and each ``--holdout-seeds`` scene of the ``holdout`` mix with both
 rigs, arc and walk-through).
 
-The bundled model is replaced only when the new one is better on every case that
-both records hold (``training/against_bundled.py``'s rule, the temple included with
-``--temple``); otherwise nothing is written and the exit status is 1. ``--force``
-replaces it regardless (a first model, or new cases).
+The bundled model is replaced only when the new one passes ``training/against_bundled.py``'s
+rule on the cases both records hold (no scene lower by more than ``--tolerance``, the mean
+not lower, better on the mean or, with ``--temple``, on that real scene); otherwise nothing
+is written and the exit status is 1. ``--force`` replaces it regardless (a first model, or
+new cases).
 """
 from __future__ import annotations
 
@@ -24,9 +25,10 @@ import sys
 import tempfile
 
 import torch
-from against_bundled import Case, better_everywhere, demo_scores, recorded_cases, temple_count
+from against_bundled import TOLERANCE, Case, demo_scores, passes, recorded_cases, temple_count
 
 from pvamvs.core.atomic import write_bytes_atomic
+from pvamvs.core.cli_support import nonneg_float
 from pvamvs.core.digest import file_sha256 as sha256_of
 from pvamvs.export.onnx_export import export_onnx
 from pvamvs.models.checkpoint import load_checkpoint
@@ -46,8 +48,9 @@ def main(argv=None) -> int:
     p.add_argument("--fusion-conf", type=float, help="photometric threshold chosen by training/calibrate_conf.py (pva.fusion_conf)")
     p.add_argument("--temple", help="a real scene on which the new model must keep at least the bundled model's points and share near the box")
     p.add_argument("--bbox", type=float, nargs=6, help="--temple's object box")
+    p.add_argument("--tolerance", type=nonneg_float, default=TOLERANCE, help=f"against_bundled.py's: how far below its recorded F a scene may fall (default {TOLERANCE})")
     p.add_argument("--data-dir", default=DATA, help="the folder of default.onnx and default.json (default runtime/data)")
-    p.add_argument("--force", action="store_true", help="replace the bundled model even where it is not better on every case")
+    p.add_argument("--force", action="store_true", help="replace the bundled model even where it does not pass the rule")
     args = p.parse_args(argv)
     net, cfg, ckpt = load_checkpoint(args.checkpoint)
     os.makedirs(args.data_dir, exist_ok=True)
@@ -77,10 +80,11 @@ def bundle(args, net, cfg, ckpt, out: str, final: str) -> int:
         new_f = {str(k): v["fscore"] for k, v in {**demos, **holdout}.items()}
         pairs = [(new_f[k], old_f[k]) for k in new_f if k in old_f]
         temple = (temple_count(out, args.temple, args.bbox), temple_count(final, args.temple, args.bbox)) if args.temple else None
-        if not pairs or not better_everywhere(pairs, temple):
-            lower = [k for k in new_f if k in old_f and new_f[k] < old_f[k]]
+        if not passes(pairs, temple, args.tolerance):
+            lower = [k for k in new_f if k in old_f and new_f[k] < old_f[k] - args.tolerance]
+            mean = sum(n - o for n, o in pairs) / len(pairs) if pairs else 0.0
             on_temple = "" if temple is None else "; temple: {} points, {:.2%} near the box against {} points, {:.2%}".format(*temple[0], *temple[1])
-            print(f"bundle.py: not better than the bundled model on every case (F lower on: {', '.join(lower) or 'none'}{on_temple}); "
+            print(f"bundle.py: does not pass the re-bundling rule (F lower by more than {args.tolerance} on: {', '.join(lower) or 'none'}; mean change {mean:+.4f}{on_temple}); "
                   f"{args.data_dir} unchanged (--force replaces it anyway)", file=sys.stderr)
             return 1
     first = demos[min(demos)]

@@ -1,6 +1,6 @@
 #!/bin/sh
 # The photo-like spacing recipe in one command (docs/training.md, "Photo-like spacing at
-# D = 192"): the data, the recovered bundled weights, the fine-tuning, the candidate model
+# D = 192"): the data, the recovered stage 2 weights, the fine-tuning, the candidate model
 # and its comparison with the bundled one. Each step skips what is already there, so
 # running it again continues where it stopped.
 #
@@ -9,7 +9,7 @@
 #   1. HR (default 160) backdrop scenes rendered at 768x640 (seeds 4000...; their depth
 #      planes lie as far apart in pixels as a real photo's at D = 192), HR original scenes
 #      at 192x160 (seeds 0..., training/generate_data.sh's kind) and its validation scenes;
-#   2. RUNS/recovered.ckpt from runtime/data/default.onnx (training/recover_from_onnx.py);
+#   2. RUNS/recovered.ckpt from training/stage2.onnx (training/recover_from_onnx.py);
 #   3. RUNS/train_photo_spacing.txt: each 768x640 scene followed by an original one;
 #   4. training/run6.sh from the recovered weights into RUN_DIR (default
 #      RUNS/photo_spacing): EPOCHS (default 30) of 300 steps, LR (default 1e-4), the
@@ -18,7 +18,7 @@
 #   5. RUN_DIR/candidate.onnx from the last epoch (N = 5, D = 192, threshold CONF, default
 #      0.5) and training/against_bundled.py on it; with TEMPLE (a Middlebury temple folder,
 #      e.g. .../templeSparseRing) the temple is counted too. The exit status is
-#      against_bundled.py's: 0 when the candidate is better on every case (CASES=N: only
+#      against_bundled.py's: 0 when the candidate passes its rule (CASES=N: only
 #      the first N scenes, a rehearsal).
 #
 # WORKERS (default: every CPU) sets the scene generator processes. Nothing is bundled:
@@ -42,9 +42,9 @@ python -m pvamvs.synthetic scenes "$DATA/train" --seeds "0:$HR" --views 10 --siz
 python -m pvamvs.synthetic scenes "$DATA/val" --seeds 100000:100012 --views 10 --size 320x256 \
   --rigs arc,walk --mix holdout --split val --workers "$WORKERS"
 
-echo "== 2/5 the bundled weights as a checkpoint"
+echo "== 2/5 the stage 2 weights as a checkpoint"
 mkdir -p "$RUNS"
-[ -f "$RUNS/recovered.ckpt" ] || python "$HERE/recover_from_onnx.py" "$HERE/../runtime/data/default.onnx" -o "$RUNS/recovered.ckpt" --check
+[ -f "$RUNS/recovered.ckpt" ] || python "$HERE/recover_from_onnx.py" "$HERE/stage2.onnx" -o "$RUNS/recovered.ckpt" --check
 
 echo "== 3/5 the training list"
 LIST=$RUNS/train_photo_spacing.txt

@@ -1,6 +1,6 @@
 #!/bin/sh
 # Fine-tuning on sparse rings with pva-infer's source rule (docs/training.md, "Sparse
-# rings and the source rule"): the data, the recovered bundled weights, the run. Each
+# rings and the source rule"): the data, the recovered stage 2 weights, the run. Each
 # step skips what is already there, so running it again continues where it stopped.
 #
 #   DATA=folder RUNS=folder training/ring_sources.sh [RUN_DIR]
@@ -8,7 +8,7 @@
 #   1. RINGS (default 120) ring scenes of 16 views at 192x160 (seeds 6000...), as many
 #      original scenes (arcs and walk-throughs, seeds 0..., training/generate_data.sh's
 #      kind) and the validation scenes;
-#   2. RUNS/recovered.ckpt from runtime/data/default.onnx (training/recover_from_onnx.py);
+#   2. RUNS/recovered.ckpt from training/stage2.onnx (training/recover_from_onnx.py);
 #   3. RUNS/train_rings.txt: each ring scene followed by an original one (training/real_list.sh);
 #   4. pva-train from the recovered weights into RUN_DIR (default RUNS/ring_sources):
 #      EPOCHS (default 8) of 300 steps, lr 1e-4 x 0.9 per epoch, N = 5, D = 192, the
@@ -33,9 +33,9 @@ python -m pvamvs.synthetic scenes "$DATA/train" --seeds "0:$RINGS" --views 10 --
 python -m pvamvs.synthetic scenes "$DATA/val" --seeds 100000:100012 --views 10 --size 320x256 \
   --rigs arc,walk --mix holdout --split val --workers "$WORKERS"
 
-echo "== 2/4 the bundled weights as a checkpoint"
+echo "== 2/4 the stage 2 weights as a checkpoint"
 mkdir -p "$RUNS"
-[ -f "$RUNS/recovered.ckpt" ] || python "$HERE/recover_from_onnx.py" "$HERE/../runtime/data/default.onnx" -o "$RUNS/recovered.ckpt" --check
+[ -f "$RUNS/recovered.ckpt" ] || python "$HERE/recover_from_onnx.py" "$HERE/stage2.onnx" -o "$RUNS/recovered.ckpt" --check
 
 echo "== 3/4 the training list"
 LIST=$RUNS/train_rings.txt

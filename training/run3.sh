@@ -1,5 +1,5 @@
 #!/bin/sh
-# Not bundled: the bundled weights (run2 epoch 4) fine-tuned with the plane
+# Not bundled: the stage 2 weights (run2 epoch 4) fine-tuned with the plane
 # cross-entropy added to the L1 (--ce-weight). See docs/training.md for the result.
 #
 #   DATA=folder training/run3.sh [RUN_DIR]

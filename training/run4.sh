@@ -1,5 +1,5 @@
 #!/bin/sh
-# Not bundled: the bundled weights (run2 epoch 4) fine-tuned with walk-throughs weighted
+# Not bundled: the stage 2 weights (run2 epoch 4) fine-tuned with walk-throughs weighted
 # up: the training list holds every walk-through scene twice (230 of 515 entries, 45%),
 # every arc once (make it with training/walk_list.sh). See docs/training.md.
 #

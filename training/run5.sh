@@ -1,5 +1,5 @@
 #!/bin/sh
-# Fine-tuning of the bundled weights on data closer to real photographs, at the inference
+# Fine-tuning of the stage 2 weights on data closer to real photographs, at the inference
 # setting (N = 5, D = 192). See training/README.md, docs/training.md.
 #
 #   DATA=folder training/run5.sh [RUN_DIR]
@@ -7,7 +7,7 @@
 # DATA: the training-data folder (DATA/train: training/generate_data.sh, DATA/real:
 # training/generate_real.sh, DATA/val); RUN_DIR: default $RUNS/run5 (RUNS default ./runs);
 # INIT: the starting weights, default $RUNS/recovered.ckpt (the bundled model's weights,
-# training/recover_from_onnx.py runtime/data/default.onnx); LIST: the training list,
+# training/recover_from_onnx.py training/stage2.onnx); LIST: the training list,
 # default $RUNS/train_real.txt (training/real_list.sh).
 # --bn-eval: the recovered gate BatchNorm is an identity without statistics, so it
 # stays in eval mode. Running it again continues the run (--resume auto).

@@ -1,5 +1,5 @@
 #!/bin/sh
-# Fine-tuning of the bundled weights on studio captures (training/generate_studio.sh: a
+# Fine-tuning of the stage 2 weights on studio captures (training/generate_studio.sh: a
 # black void behind the objects), the realistic scenes of run5.sh and the original kind,
 # at the inference setting (N = 5, D = 192), with the confidence on pixels without ground
 # truth (the void) as a second loss term. See training/README.md, docs/training.md.
@@ -8,7 +8,7 @@
 #
 # DATA: the training-data folder (DATA/train, DATA/real, DATA/studio, DATA/val); RUN_DIR:
 # default $RUNS/run6 (RUNS default ./runs); INIT: the starting weights, default
-# $RUNS/recovered.ckpt (training/recover_from_onnx.py runtime/data/default.onnx); LIST:
+# $RUNS/recovered.ckpt (training/recover_from_onnx.py training/stage2.onnx); LIST:
 # the training list, default $RUNS/train_studio.txt (REAL="studio real"
 # training/real_list.sh LIST); OFF_SURFACE: the weight of that term, default 0.15 (0: the
 # paper's L1 alone); ON_SURFACE: the weight of its counterpart on the pixels whose depth
