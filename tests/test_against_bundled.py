@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from support import training_tool
+from support import REPO, training_tool
 
 from pvamvs.core.errors import InputError
 from pvamvs.runtime.bundled import bundled_model_path
@@ -64,3 +64,17 @@ def test_bad_input_is_one_line(tmp_path, capsys):
     (tmp_path / "r.json").write_text(json.dumps({"demo_seeds": {"100100": {"fscore": 0.7}}}))
     assert _tool().main([str(tmp_path / "m.onnx"), "--record", str(tmp_path / "r.json"), "--temple", str(tmp_path / "none")]) == 2
     assert "none: no such scene folder" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("where", ["runtime/data/default.onnx", "training/stage2.onnx"])
+def test_each_kept_model_is_the_one_its_record_describes(where):
+    ort = pytest.importorskip("onnxruntime")
+    path = REPO / where
+    options = ort.SessionOptions()
+    options.log_severity_level = 3
+    meta = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"]).get_modelmeta().custom_metadata_map
+    record = json.loads(path.with_suffix(".json").read_text())
+    assert meta["pva.source_sha256"] == record["checkpoint_sha256"]
+    assert float(meta["pva.fusion_conf"]) == record["exported"]["fusion_conf"]
+    # the rule compares a candidate with this record: every scene it scores must be there
+    assert len(_tool().recorded_cases(record)) == 18
