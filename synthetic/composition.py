@@ -15,7 +15,8 @@ plastic: shading does the work), and in most scenes a dark background;
 ``studio`` the plaster objects on a black void without depth (nothing behind
 the subject, as in a studio capture), ``backdrop`` the same void as a lit
 dark-grey cloth with folds, the backdrop a real capture has, and ``backdrop_streaked``
-that cloth with the streaks of its pile.
+that cloth with the streaks of its pile; ``photo`` the training mix with half of its
+textures cut from photographs (``synthetic.photo_textures``).
 """
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from typing import Literal
 
 import numpy as np
 
+from pvamvs.synthetic.photo_textures import load_photos, photo_texture
 from pvamvs.synthetic.primitives import KINDS, Ground, Primitive, Room, rotation_zyx
 from pvamvs.synthetic.rigs import Rig
 from pvamvs.synthetic.textures import TEXTURE_SIZE, Texture, cloth_texture, dark_texture, plain_texture, random_texture, streaked_cloth_texture, void_texture
@@ -49,6 +51,9 @@ class ObjectMix:
     # "black": near black; "cloth": a backdrop cloth from black to dark grey, with folds;
     # "streaked_cloth": the same cloth with the streaks of its pile, greys from 3 to 22%
     void_look: Literal["black", "cloth", "streaked_cloth"] = "black"
+    # share of the procedurally textured surfaces (objects, a lit ground and room) that
+    # take a photographic texture instead (synthetic.photo_textures: the photos extra)
+    photo_prob: float = 0.0
 
 
 MIXES = {
@@ -66,6 +71,8 @@ MIXES["studio"] = dataclasses.replace(MIXES["plaster"], name="studio", dark_prob
 MIXES["backdrop"] = dataclasses.replace(MIXES["studio"], name="backdrop", dark_prob=0.15, void_look="cloth")
 # the backdrop's rigs (same seeds) with the cloth's pile streaked
 MIXES["backdrop_streaked"] = dataclasses.replace(MIXES["backdrop"], name="backdrop_streaked", void_look="streaked_cloth")
+# the training mix with half of its textures photographic
+MIXES["photo"] = dataclasses.replace(MIXES["train"], name="photo", photo_prob=0.5)
 # how a mix's void_look draws the void's texture
 VOID_LOOKS = {"black": void_texture, "cloth": cloth_texture, "streaked_cloth": streaked_cloth_texture}
 # Weakly textured materials of the plain objects and their odds.
@@ -138,8 +145,13 @@ def compose_scene(rng: np.random.Generator, rig: Rig, mix: ObjectMix) -> SceneCo
     dark = mix.dark_prob > 0 and rng.random() < mix.dark_prob
     void = mix.void_prob > 0 and not dark and rng.random() < mix.void_prob
 
+    photos = load_photos() if mix.photo_prob > 0 else []
+
     def add_texture(world_per_tile: float, image: np.ndarray | None = None) -> int:
-        textures.append(Texture(random_texture(rng) if image is None else image, TEXTURE_SIZE / world_per_tile))
+        if image is None:
+            photo = mix.photo_prob > 0 and rng.random() < mix.photo_prob
+            image = photo_texture(rng, photos, TEXTURE_SIZE) if photo else random_texture(rng)
+        textures.append(Texture(image, TEXTURE_SIZE / world_per_tile))
         return len(textures) - 1
 
     def background_texture(world_per_tile: float) -> int:
