@@ -66,7 +66,7 @@ def test_bad_input_is_one_line(tmp_path, capsys):
     assert "none: no such scene folder" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("where", ["runtime/data/default.onnx", "training/stage2.onnx"])
+@pytest.mark.parametrize("where", ["runtime/data/default.onnx", "training/stage2.onnx", "training/stage3.onnx"])
 def test_each_kept_model_is_the_one_its_record_describes(where):
     ort = pytest.importorskip("onnxruntime")
     path = REPO / where
