@@ -96,6 +96,13 @@ class SceneContent:
     void: bool = False
 
 
+def check_mix_inputs(mix: str) -> None:
+    """Raise the one-line error of a mix whose inputs are not installed (the ``photo``
+    mix without the photographs), before anything is rendered or written."""
+    if mix in MIXES and MIXES[mix].photo_prob > 0:
+        load_photos()
+
+
 def _clear_of_cameras(center: np.ndarray, reach: float, cam_centers: np.ndarray, margin: float) -> bool:
     return bool(np.all(np.linalg.norm(cam_centers - center, axis=1) > reach + margin))
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from pvamvs.core.atomic import write_bytes_atomic
 from pvamvs.core.errors import InputError
+from pvamvs.synthetic.composition import check_mix_inputs
 from pvamvs.synthetic.layouts import FEATURE_STRIDE, prepare_folder, write_dtu_cameras, write_dtu_scan, write_list, write_mvsnet_scene
 from pvamvs.synthetic.pairs import pair_lists, view_scores
 from pvamvs.synthetic.rigs import arc_rig
@@ -42,6 +43,7 @@ def generate_scene(
     D = ``depth_num`` planes uses the file's range as is.
     """
     out_dir = os.fspath(out_dir)
+    check_mix_inputs(mix)
     prepare_folder(out_dir, overwrite)  # fail before minutes of rendering
     scene = render_scene(seed, n_views, size, rig, mix, depth_num, heterogeneity, noise, 1, ss, camera=camera)
     write_mvsnet_scene(out_dir, scene, overwrite=True)
@@ -69,6 +71,7 @@ def generate_scenes(
     seeds add to a split rather than replace it. Returns the names it lists.
     """
     out_root = os.fspath(out_root)
+    check_mix_inputs(kwargs.get("mix", "train"))
     os.makedirs(out_root, exist_ok=True)
     p = np.asarray(rig_weights if rig_weights is not None else [1.0] * len(rigs), np.float64)
     names = []
@@ -121,6 +124,7 @@ def generate_dtu_layout(
     w, h = size
     if w % FEATURE_STRIDE or h % FEATURE_STRIDE:
         raise InputError(out_root, f"DTU layout needs sizes divisible by {FEATURE_STRIDE}, got {w}x{h}")
+    check_mix_inputs(mix)
     prepare_folder(out_root, overwrite)
     rig = arc_rig(np.random.default_rng([rig_seed, RIG_STREAM]), n_views, (w, h))
     scenes = []

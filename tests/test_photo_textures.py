@@ -1,7 +1,10 @@
 """Photographic textures: the listed photographs, tiles that wrap, the ``photo`` mix."""
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -59,3 +62,17 @@ def test_the_photo_mix_takes_photographs_for_about_half_its_textures():
         counts[mix] = float(np.mean(tiles))
     assert counts["train"] == 0.0
     assert 0.25 < counts["photo"] < 0.75, counts
+
+
+def test_without_the_photographs_the_photo_mix_fails_in_one_line_and_writes_nothing(tmp_path):
+    # an installed scikit-image without its sample data, found first on the path
+    (tmp_path / "site" / "skimage").mkdir(parents=True)
+    (tmp_path / "site" / "skimage" / "__init__.py").write_text("")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path / "site"), os.environ.get("PYTHONPATH", "")]))
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "pvamvs.synthetic", "scene", str(out), "--seed", "1", "--mix", "photo", "--size", "64x48", "--views", "3"],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "none of the sample photographs" in lines[0] and "Traceback" not in r.stderr
+    assert not out.exists()
