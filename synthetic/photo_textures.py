@@ -4,7 +4,7 @@ Procedural noise has the power spectrum of photographs but not their edges,
 strokes, shading or grain, which are what a network trained on renders meets in
 real captures. These textures come from the sample photographs that ship inside
 scikit-image's wheel (the ``photos`` extra): only those whose documentation states
-CC0 or the public domain (``PHOTOS``). None is from a stereo or multi-view
+CC0, the public domain or no known copyright restrictions (``PHOTOS``). None is from a stereo or multi-view
 benchmark; the wheel's Middlebury motorcycle pair is deliberately left out, as are
 drawings, scans, microscopy and synthetic images.
 

@@ -1,6 +1,7 @@
 #!/bin/sh
 # Fine-tuning on sparse rings with pva-infer's source rule (docs/training.md, "Sparse
-# rings and the source rule" and "Stage 4"): the data, the starting weights, the run.
+# rings and the source rule" and "Larger renders on stage 3"): the data, the starting
+# weights, the run.
 # Each step skips what is already there, so running it again continues where it stopped.
 #
 #   DATA=folder RUNS=folder training/ring_sources.sh [RUN_DIR]
