@@ -8,12 +8,15 @@ from support import run_cmd
 
 from pvamvs.pipeline import reconstruct
 from pvamvs.runtime import DepthModel, bundled_model_path, load_scene
+from pvamvs.synthetic import generate_scene
 
 
 def test_api_defaults_give_the_cli_cloud_byte_for_byte(tmp_path):
     # The bundled model records its own threshold (0.5), which differs from
     # FusionOptions' 0.9: an API that fused with the dataclass default would differ.
-    scene_dir = write_scene(tmp_path / "scene", n_views=5, size=(128, 96))
+    # a rendered scene (real geometry), so that the bundled model fuses points to compare
+    scene_dir = tmp_path / "scene"
+    generate_scene(scene_dir, 100140, n_views=5, size=(128, 96), mix="demo")
     run_cmd("pva-infer", str(scene_dir), "-o", str(tmp_path / "cli"), "--levels", "2")
     from pvamvs.pipeline import InferOptions, ReconstructOptions
 

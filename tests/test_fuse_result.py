@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scene_factory import write_scene
 
 from pvamvs.core.errors import InputError
 from pvamvs.fusion.filter_fuse import FusionOptions
@@ -13,6 +12,7 @@ from pvamvs.pipeline.infer import InferOptions, infer_scene
 from pvamvs.runtime.bundled import bundled_model_path
 from pvamvs.runtime.onnx_model import DepthModel
 from pvamvs.runtime.scene_loader import load_scene
+from pvamvs.synthetic import generate_scene
 
 
 def test_mmp_thresholds_left_unset_follow_the_fusion_threshold(tmp_path):
@@ -20,7 +20,8 @@ def test_mmp_thresholds_left_unset_follow_the_fusion_threshold(tmp_path):
         model = DepthModel(bundled_model_path(), threads=1)
     except InputError as e:
         pytest.skip(f"no bundled model: {e}")
-    write_scene(tmp_path / "scene", n_views=4, size=(128, 128))
+    # a rendered scene on which the two MMP rules replace different pixels at threshold 0.3
+    generate_scene(tmp_path / "scene", 100140, n_views=5, size=(128, 96), mix="demo")
     scene = load_scene(tmp_path / "scene")
     result = infer_scene(model, scene, str(tmp_path / "out"), InferOptions(levels=2, previews=False))
     fusion = FusionOptions(conf=0.3, min_views=1)
